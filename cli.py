@@ -1,0 +1,19 @@
+#!/usr/bin/env python3
+"""pia: one script for the whole PIA-MBRL pipeline. `python cli.py --help` lists the commands."""
+
+import argparse
+import sys
+
+from pia.commands import register_all
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="cli.py", description=__doc__)
+    subparsers = parser.add_subparsers(dest="command", required=True)
+    register_all(subparsers)
+    args = parser.parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Vehicle models behind one protocol (`pia.dynamics.protocol`)."""

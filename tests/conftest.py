@@ -1,0 +1,34 @@
+"""Test tiers (STYLE.md #11): the fast default set always runs; `--slow` adds the long ones."""
+
+import os
+from pathlib import Path
+
+import pytest
+
+
+def pytest_addoption(parser):
+    parser.addoption("--slow", action="store_true", default=False, help="run slow tests too")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--slow"):
+        return
+    skip = pytest.mark.skip(reason="slow: run with --slow")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)
+
+
+def tracks_dir() -> Path | None:
+    """The TUMFTM racetrack database: $PIA_TRACKS_DIR, else ../shared/tracks beside the repo."""
+    env = os.environ.get("PIA_TRACKS_DIR")
+    path = Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "tracks"
+    return path if (path / "centerlines").is_dir() else None
+
+
+@pytest.fixture
+def real_tracks_dir() -> Path:
+    path = tracks_dir()
+    if path is None:
+        pytest.skip("TUMFTM track database not found (set PIA_TRACKS_DIR)")
+    return path
