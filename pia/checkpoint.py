@@ -1,0 +1,102 @@
+"""Checkpoints as open files: a JSON sidecar (config, versions, step counters) and one `.npz`
+of arrays keyed by their pytree path. Loading never unpickles (`allow_pickle=False`)."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _key_str(path) -> str:
+    import jax
+
+    return "/".join(str(jax.tree_util.keystr((p,))).strip("[]'.") for p in path) or "root"
+
+
+def versions() -> dict[str, str]:
+    """Versions that a checkpoint or golden file records for provenance."""
+    import jax
+    import optax
+
+    import pia
+
+    return {
+        "pia": pia.__version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "jax": jax.__version__,
+        "optax": optax.__version__,
+    }
+
+
+def _atomic_write(path: Path, write) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save(path: str | Path, tree: Any, meta: dict) -> None:
+    """Write `tree` (any JAX pytree of arrays) to `path`.npz and `meta` to `path`.json.
+
+    Both files are replaced atomically, arrays first, so a crash leaves the previous
+    checkpoint or the new one, never a mix that loads.
+    """
+    import jax
+
+    path = Path(path)
+    leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
+    arrays = {_key_str(p): np.asarray(v) for p, v in leaves}
+    if len(arrays) != len(leaves):
+        raise ValueError("pytree paths are not unique after flattening")
+    _atomic_write(path.with_suffix(".npz"), lambda f: np.savez(f, **arrays))
+    meta = {**meta, "versions": versions(), "num_arrays": len(arrays)}
+    blob = json.dumps(meta, indent=2, sort_keys=True, default=str).encode()
+    _atomic_write(path.with_suffix(".json"), lambda f: f.write(blob))
+
+
+def load_meta(path: str | Path) -> dict:
+    path = Path(path).with_suffix(".json")
+    if not path.exists():
+        raise FileNotFoundError(f"no checkpoint metadata at {path}")
+    return json.loads(path.read_text())
+
+
+def load(path: str | Path, template: Any) -> Any:
+    """Read arrays saved by `save` into the structure of `template` (same pytree shape).
+
+    Raises ValueError naming the first array that is missing or has another shape/dtype.
+    """
+    import jax
+
+    path = Path(path).with_suffix(".npz")
+    if not path.exists():
+        raise FileNotFoundError(f"no checkpoint arrays at {path}")
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
+    out = []
+    with np.load(path, allow_pickle=False) as data:
+        for p, ref in leaves:
+            key = _key_str(p)
+            if key not in data:
+                raise ValueError(f"{path}: array {key!r} missing (checkpoint from another config?)")
+            arr = data[key]
+            ref = np.asarray(ref)
+            if arr.shape != ref.shape or arr.dtype != ref.dtype:
+                raise ValueError(
+                    f"{path}: array {key!r} is {arr.dtype}{arr.shape}, expected {ref.dtype}{ref.shape}"
+                )
+            out.append(arr)
+    return jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(a) for a in out])
