@@ -96,7 +96,8 @@ def load(path: str | Path, template: Any) -> Any:
             ref = np.asarray(ref)
             if arr.shape != ref.shape or arr.dtype != ref.dtype:
                 raise ValueError(
-                    f"{path}: array {key!r} is {arr.dtype}{arr.shape}, expected {ref.dtype}{ref.shape}"
+                    f"{path}: array {key!r} is {arr.dtype}{arr.shape}, "
+                    f"expected {ref.dtype}{ref.shape}"
                 )
             out.append(arr)
     return jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(a) for a in out])

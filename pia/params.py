@@ -74,7 +74,9 @@ class CarParams:
     # Table 4: tyres
     tire_front: Pacejka = field(default_factory=lambda: Pacejka(14.368, 1.38, 1.242, 0.0, 0.0, 0.0))
     """Front-axle Magic Formula (Table 4)."""
-    tire_rear: Pacejka = field(default_factory=lambda: Pacejka(16.15, 0.9793, 1.6896, -0.5, 0.0, 0.0))
+    tire_rear: Pacejka = field(
+        default_factory=lambda: Pacejka(16.15, 0.9793, 1.6896, -0.5, 0.0, 0.0)
+    )
     """Rear-axle Magic Formula (Table 4)."""
     long_capacity_front: float = 5.6
     """D_f^x: front longitudinal capacity per unit load, - (Table 4)."""
