@@ -1,0 +1,360 @@
+"""The on-disk schema of a dataset: metadata, the field table, the manifest and the `.npy`
+headers. A dataset is a directory holding `manifest.json` and one `.npy` file per field; the
+manifest's counts say how many leading rows of each file are committed (reference/store.md).
+
+Everything here is plain data and validation; `writer.py` and `dataset.py` do the I/O.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FORMAT = "pia-store"
+SCHEMA_VERSION = 1
+MANIFEST = "manifest.json"
+LOCK = ".writer.lock"
+
+# Fixed total length of every .npy header we write (magic + version + length + dict, padded).
+# Fixed so that the writer can rewrite the shape in place when a file grows (chunked growth)
+# without moving the data; 128 bytes keeps the data 64-byte aligned as NEP 1 asks.
+NPY_HEADER_BYTES = 128
+
+
+@dataclass(frozen=True)
+class DatasetMeta:
+    """What a dataset holds and how it was made; stored in the manifest, checked on append and
+    on merge (samplers refuse datasets whose layout or action semantics differ)."""
+
+    obs_layout: str
+    """Name of the observation layout, e.g. "acgym-125-v1" (pia.env.observation.LAYOUT_NAME)."""
+    obs_dim: int
+    """Channels per observation (125 for acgym-125-v1)."""
+    act_dim: int
+    """Channels per action (3: steering, throttle, brake for acgym-delta-v1)."""
+    action_semantics: str
+    """Name of the action convention, e.g. "acgym-delta-v1"; actions of different semantics
+    must never be mixed in one batch."""
+    track_id: str
+    """Track the episodes were driven on (paper code or track name, e.g. "SIL")."""
+    source_id: str
+    """Data source: "ode", "ode_simplified", "target", ... (the task one-hot of Sec. 3.4)."""
+    surface: str = "optimal"
+    """Surface condition (pia.params.SURFACE_GRIP key)."""
+    dynamics: str = ""
+    """Dynamics model name (pia.dynamics.registry) that generated the data."""
+    dynamics_digest: str = ""
+    """Dynamics.params_digest() of that model: detects data made with other parameters."""
+    policy: str = ""
+    """Generating policy, e.g. "sac", "reference-driver", "tdmpc2-finetune"."""
+    seed: int = 0
+    """Seed of the generating run."""
+    code_version: str = ""
+    """pia.__version__ of the writer; filled in by DatasetWriter when empty."""
+    extra: dict[str, Any] = field(default_factory=dict)
+    """Free-form JSON-serialisable provenance (config, host, notes)."""
+
+    def __post_init__(self) -> None:
+        for name in ("obs_layout", "action_semantics", "track_id", "source_id"):
+            value = getattr(self, name)
+            if not isinstance(value, str) or not value:
+                raise ValueError(f"DatasetMeta.{name} must be a non-empty string, got {value!r}")
+        for name in ("obs_dim", "act_dim"):
+            value = getattr(self, name)
+            if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"DatasetMeta.{name} must be a positive int, got {value!r}")
+        try:
+            json.dumps(self.extra)
+        except TypeError as err:
+            raise ValueError(f"DatasetMeta.extra must be JSON-serialisable: {err}") from None
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, blob: dict[str, Any]) -> DatasetMeta:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(blob) - names)
+        if unknown:
+            raise ValueError(f"manifest meta has unknown fields {unknown}")
+        missing = sorted(
+            n
+            for n in (
+                "obs_layout",
+                "obs_dim",
+                "act_dim",
+                "action_semantics",
+                "track_id",
+                "source_id",
+            )
+            if n not in blob
+        )
+        if missing:
+            raise ValueError(f"manifest meta lacks fields {missing}")
+        return cls(**blob)
+
+
+def first_meta_difference(a: DatasetMeta, b: DatasetMeta, names=None) -> str | None:
+    """Name of the first field (in `names`, default all) where `a` and `b` differ, else None."""
+    names = names or [f.name for f in dataclasses.fields(DatasetMeta)]
+    for name in names:
+        if getattr(a, name) != getattr(b, name):
+            return name
+    return None
+
+
+# Fields that must agree for two datasets to be sampled into one batch.
+MERGE_FIELDS = ("obs_layout", "action_semantics", "obs_dim", "act_dim")
+
+
+def check_mergeable(metas: list[DatasetMeta], labels: list[str]) -> None:
+    """Raise ValueError naming the field (and datasets) where `metas` cannot be mixed."""
+    for meta, label in zip(metas[1:], labels[1:], strict=True):
+        name = first_meta_difference(metas[0], meta, MERGE_FIELDS)
+        if name is not None:
+            raise ValueError(
+                f"cannot merge datasets: {name} differs ({labels[0]}: "
+                f"{getattr(metas[0], name)!r}, {label}: {getattr(meta, name)!r})"
+            )
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """One `.npy` file of a dataset: which axis its rows run along, dtype, per-row shape, unit."""
+
+    name: str
+    """Field name; the file is `<name>.npy`."""
+    axis: str
+    """Row axis: "obs" (one row per observation, T+1 per episode), "transition" (T per
+    episode) or "episode" (one row per episode)."""
+    dtype: str
+    """NumPy dtype string, little-endian (e.g. "<f4")."""
+    row_shape: tuple[int, ...]
+    """Shape of one row."""
+    unit: str
+    """Physical unit or meaning of the values."""
+    description: str
+
+    @property
+    def file(self) -> str:
+        return f"{self.name}.npy"
+
+    def to_json(self) -> dict[str, Any]:
+        return {**dataclasses.asdict(self), "row_shape": list(self.row_shape), "file": self.file}
+
+
+def field_table(meta: DatasetMeta) -> tuple[FieldSpec, ...]:
+    """The fields of a dataset with this metadata (reference/store.md, "Files")."""
+    return (
+        FieldSpec(
+            "obs",
+            "obs",
+            "<f4",
+            (meta.obs_dim,),
+            f"layout {meta.obs_layout}",
+            "observations o_0..o_T of each episode, final one included; next_obs of "
+            "transition t is row t+1 of the same episode",
+        ),
+        FieldSpec(
+            "action",
+            "transition",
+            "<f4",
+            (meta.act_dim,),
+            f"semantics {meta.action_semantics}",
+            "action a_t taken in o_t",
+        ),
+        FieldSpec(
+            "reward",
+            "transition",
+            "<f4",
+            (),
+            "reward units of the env",
+            "reward r_t received for (o_t, a_t)",
+        ),
+        FieldSpec(
+            "episode_obs_start",
+            "episode",
+            "<i8",
+            (),
+            "row index into obs",
+            "first obs row of the episode (= trans_start + episode index)",
+        ),
+        FieldSpec(
+            "episode_trans_start",
+            "episode",
+            "<i8",
+            (),
+            "row index into action/reward",
+            "first transition row of the episode",
+        ),
+        FieldSpec(
+            "episode_length",
+            "episode",
+            "<i8",
+            (),
+            "transitions",
+            "number of transitions T >= 1 (the episode has T+1 observations)",
+        ),
+        FieldSpec(
+            "episode_terminated",
+            "episode",
+            "|b1",
+            (),
+            "bool",
+            "episode ended in a terminal state (no bootstrap after its last transition)",
+        ),
+        FieldSpec(
+            "episode_truncated",
+            "episode",
+            "|b1",
+            (),
+            "bool",
+            "episode was cut off (time limit); the last transition bootstraps",
+        ),
+        FieldSpec(
+            "episode_return",
+            "episode",
+            "<f8",
+            (),
+            "reward units of the env",
+            "undiscounted sum of the episode's rewards (float64)",
+        ),
+    )
+
+
+@dataclass(frozen=True)
+class Counts:
+    """Committed rows: readers use exactly these leading rows of each file."""
+
+    episodes: int
+    transitions: int
+
+    @property
+    def observations(self) -> int:
+        return self.transitions + self.episodes
+
+    def rows(self, axis: str) -> int:
+        return {"obs": self.observations, "transition": self.transitions, "episode": self.episodes}[
+            axis
+        ]
+
+
+def manifest_blob(meta: DatasetMeta, counts: Counts, commit: int) -> dict[str, Any]:
+    return {
+        "format": FORMAT,
+        "schema_version": SCHEMA_VERSION,
+        "meta": meta.to_json(),
+        "counts": {
+            "episodes": counts.episodes,
+            "transitions": counts.transitions,
+            "observations": counts.observations,
+        },
+        "commit": commit,
+        "fields": [f.to_json() for f in field_table(meta)],
+    }
+
+
+def read_manifest(path: Path) -> tuple[DatasetMeta, Counts, int]:
+    """Parse and check `path/manifest.json`; ValueError naming what is wrong."""
+    file = path / MANIFEST
+    if not file.is_file():
+        raise FileNotFoundError(f"{path}: not a pia dataset (no {MANIFEST})")
+    try:
+        blob = json.loads(file.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{file}: malformed JSON ({err})") from None
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+        raise ValueError(f"{file}: format is {blob.get('format')!r}, expected {FORMAT!r}")
+    if blob.get("schema_version") != SCHEMA_VERSION:
+        raise ValueError(
+            f"{file}: schema_version {blob.get('schema_version')!r}, this code "
+            f"reads {SCHEMA_VERSION}"
+        )
+    for key in ("meta", "counts", "fields", "commit"):
+        if key not in blob:
+            raise ValueError(f"{file}: missing key {key!r}")
+    meta = DatasetMeta.from_json(blob["meta"])
+    c = blob["counts"]
+    try:
+        counts = Counts(int(c["episodes"]), int(c["transitions"]))
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f"{file}: malformed counts {c!r}") from None
+    if counts.episodes < 0 or counts.transitions < counts.episodes:
+        raise ValueError(f"{file}: impossible counts {c!r} (each episode has >= 1 transition)")
+    if c.get("observations") != counts.observations:
+        raise ValueError(
+            f"{file}: counts.observations {c.get('observations')!r} != "
+            f"transitions + episodes = {counts.observations}"
+        )
+    expected = [f.to_json() for f in field_table(meta)]
+    if blob["fields"] != expected:
+        got = {f.get("name"): f for f in blob["fields"] if isinstance(f, dict)}
+        for spec in expected:
+            if got.get(spec["name"]) != spec:
+                raise ValueError(
+                    f"{file}: field {spec['name']!r} is {got.get(spec['name'])}, "
+                    f"schema {SCHEMA_VERSION} says {spec}"
+                )
+        extra = sorted(set(got) - {e["name"] for e in expected})
+        raise ValueError(f"{file}: unexpected fields {extra}")
+    return meta, counts, int(blob["commit"])
+
+
+def fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_manifest(path: Path, meta: DatasetMeta, counts: Counts, commit: int) -> None:
+    """Atomically replace `path/manifest.json`: write a temp file, fsync, os.replace, fsync
+    the directory. Readers see the old manifest or the new one, never a torn one."""
+    blob = json.dumps(manifest_blob(meta, counts, commit), indent=1, sort_keys=True).encode()
+    fd, tmp = tempfile.mkstemp(dir=path, prefix=".manifest.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(blob)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path / MANIFEST)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    fsync_dir(path)
+
+
+def npy_header(dtype: str, shape: tuple[int, ...]) -> bytes:
+    """A version-1.0 .npy header of exactly NPY_HEADER_BYTES bytes (C order)."""
+    text = f"{{'descr': {dtype!r}, 'fortran_order': False, 'shape': {tuple(shape)!r}, }}"
+    room = NPY_HEADER_BYTES - 10 - 1  # magic(6) + version(2) + length(2); trailing newline
+    if len(text) > room:
+        raise ValueError(f"npy header for shape {shape} exceeds {NPY_HEADER_BYTES} bytes")
+    body = text.ljust(room).encode("latin1") + b"\n"
+    return b"\x93NUMPY\x01\x00" + (len(body)).to_bytes(2, "little") + body
+
+
+def read_npy_header(file: Path) -> tuple[np.dtype, tuple[int, ...], int]:
+    """(dtype, shape, data offset) of a .npy file; ValueError if it is not a plain C-order
+    array file."""
+    with open(file, "rb") as f:
+        try:
+            version = np.lib.format.read_magic(f)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(f)
+            else:
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
+        except (ValueError, OSError, SyntaxError) as err:
+            raise ValueError(f"{file}: not a valid .npy file ({err})") from None
+        offset = f.tell()
+    if fortran or dtype.hasobject:
+        raise ValueError(f"{file}: fortran-order or object arrays are not allowed")
+    return dtype, shape, offset
