@@ -1,0 +1,444 @@
+"""The parts of the Appendix C bicycle model that the full and simplified ODEs share.
+
+Input checking, control preparation, slip angles (C.2), drivetrain (C.5), longitudinal forces
+(C.6), the rigid-body equations (C.1), the low-speed regularisation and the RK4 integrator.
+Each ODE variant supplies only its normal loads and tyre laws (`ode.py`, `ode_simplified.py`).
+Decisions that depart from the letter of the appendix are listed in reference/ode.md.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from pia.dynamics.protocol import CONTROL_DT_S, CONTROL_FIELDS, Telemetry
+from pia.params import F3, CarParams, Pacejka
+
+STATE_FIELDS = ("X_m", "Y_m", "psi_rad", "vx_mps", "vy_mps", "r_radps")
+"""State x = [X, Y, psi, vx, vy, r] (Appendix C): CoG position, yaw, body-frame velocities."""
+
+SUBSTEPS = 2
+"""RK4 substeps per control period: 50 Hz integration, 25 Hz control (Appendix C)."""
+
+SUBSTEP_DT_S = CONTROL_DT_S / SUBSTEPS
+"""RK4 substep, s (20 ms)."""
+
+RPM_PER_RADPS = 60.0 / (2.0 * np.pi)
+"""C.5: converts rad/s to rpm."""
+
+GRIP_RANGE = (0.0, 2.0)
+"""Accepted grip multipliers (exclusive low, inclusive high); surfaces use 0.86..1.00."""
+
+
+@dataclass(frozen=True)
+class LowSpeed:
+    """Regularisation of the singular slip formulas as v -> 0 (our choice, reference/ode.md)."""
+
+    slip_floor_mps: float = 4.0
+    """|vx| floor in the slip-angle denominators (C.2). It bounds the tyre damping stiffness
+    C_alpha / (m v) so a 20 ms RK4 substep stays stable (|lambda dt| < ~1.3 at the floor)."""
+    kin_lo_mps: float = 1.0
+    """Below this speed the lateral/yaw motion is purely kinematic (tyre lateral forces off)."""
+    kin_hi_mps: float = 3.0
+    """Above this speed the dynamic bicycle model acts alone; in between a smoothstep blend."""
+    kin_tau_s: float = 0.1
+    """Time constant with which vy and r relax to the kinematic bicycle values at low speed."""
+    stop_mps: float = 0.5
+    """Brake force ramps linearly to zero over |vx| < stop_mps, so a stopped car stays stopped
+    (replaces the indicator 1[vx > 0] of C.6, which overshoots into reverse under RK4)."""
+    eps_n: float = 1.0
+    """epsilon of the friction-ellipse denominators (C.7), N."""
+
+
+LOW_SPEED = LowSpeed()
+
+
+class CarConstants(NamedTuple):
+    """Per-car constants derived once from CarParams (cached), so a step allocates little."""
+
+    mass_kg: float
+    iz_kgm2: float
+    lf_m: float
+    lr_m: float
+    wheelbase_m: float
+    fz_front_static_n: float  # C.3: m g l_r / w_b
+    fz_rear_static_n: float  # C.3: m g l_f / w_b
+    half_rho_s: float  # 1/2 rho S (C.3, C.6)
+    drag_coeff: float
+    downforce_front: float  # 1/2 rho C_L S eta, N/(m/s)^2
+    downforce_rear: float  # 1/2 rho C_L S (1 - eta), N/(m/s)^2
+    gear_ratios: np.ndarray  # (6,)
+    final_drive: float
+    wheel_radius_m: float
+    rpm_min: float
+    rpm_max: float
+    torque_rpm: np.ndarray  # (16,) Table 5
+    torque_nm: np.ndarray  # (16,) Table 5
+    steer_ratio: float
+    brake_front_n: float
+    brake_rear_n: float
+    tire_front: Pacejka  # Table 4
+    tire_rear: Pacejka  # Table 4
+    long_capacity_front: float  # D_f^x, Table 4
+    long_capacity_rear: float  # D_r^x, Table 4
+
+
+@functools.lru_cache(maxsize=32)
+def car_constants(params: CarParams) -> CarConstants:
+    """Derived constants of `params` (Tables 3-5, C.3)."""
+    p = params
+    wb = p.wheelbase_m
+    half_rho_s = 0.5 * p.air_density_kgpm3 * p.ref_area_m2
+    return CarConstants(
+        mass_kg=p.mass_kg,
+        iz_kgm2=p.yaw_inertia_kgm2,
+        lf_m=p.lf_m,
+        lr_m=p.lr_m,
+        wheelbase_m=wb,
+        fz_front_static_n=p.mass_kg * p.gravity_mps2 * p.lr_m / wb,
+        fz_rear_static_n=p.mass_kg * p.gravity_mps2 * p.lf_m / wb,
+        half_rho_s=half_rho_s,
+        drag_coeff=p.drag_coeff,
+        downforce_front=half_rho_s * p.downforce_coeff * p.front_downforce_split,
+        downforce_rear=half_rho_s * p.downforce_coeff * (1.0 - p.front_downforce_split),
+        gear_ratios=np.asarray(p.gear_ratios, dtype=np.float64),
+        final_drive=p.final_drive,
+        wheel_radius_m=p.wheel_radius_m,
+        rpm_min=p.rpm_min,
+        rpm_max=p.rpm_max,
+        torque_rpm=np.asarray(p.torque_map_rpm, dtype=np.float64),
+        torque_nm=np.asarray(p.torque_map_nm, dtype=np.float64),
+        steer_ratio=p.steer_ratio,
+        brake_front_n=p.brake_front_n,
+        brake_rear_n=p.brake_rear_n,
+        tire_front=p.tire_front,
+        tire_rear=p.tire_rear,
+        long_capacity_front=p.long_capacity_front,
+        long_capacity_rear=p.long_capacity_rear,
+    )
+
+
+class Controls(NamedTuple):
+    """A control u prepared once per control period (held over both RK4 substeps)."""
+
+    delta_rad: np.ndarray  # (...,) tyre steering angle, C.2: delta_cmd / steer_ratio
+    sin_delta: np.ndarray
+    cos_delta: np.ndarray
+    throttle: np.ndarray  # (...,) D in [0, 1]
+    brake: np.ndarray  # (...,) B in [0, 1]
+    gear: np.ndarray  # (...,) int, 1..6
+    tau: np.ndarray  # (...,) overall ratio gear_ratio[G-1] * final drive (C.5)
+    grip: np.ndarray  # (...,) surface grip multiplier
+
+
+def _first_bad(a: np.ndarray) -> tuple[int, ...]:
+    return tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
+
+
+def check_state(x: np.ndarray) -> np.ndarray:
+    """x as float64 (..., 6); ValueError naming the field if malformed or not finite."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim < 1 or x.shape[-1] != len(STATE_FIELDS):
+        raise ValueError(f"state must have shape (..., {len(STATE_FIELDS)}), got {x.shape}")
+    if not np.isfinite(x).all():
+        for i, name in enumerate(STATE_FIELDS):
+            if not np.isfinite(x[..., i]).all():
+                raise ValueError(
+                    f"state field {name!r} is NaN/inf at batch index {_first_bad(x[..., i])}"
+                )
+    return x
+
+
+def prepare_controls(
+    u: np.ndarray, params: CarParams, grip: float | np.ndarray, batch_shape: tuple[int, ...]
+) -> Controls:
+    """Check u (..., 4) and grip, clip to their ranges and derive the per-period terms.
+
+    Out-of-range values are clipped, not rejected (reference/ode.md): throttle and brake to
+    [0, 1], gear rounded (C.5: g = round(G)) and clipped to 1..6. delta_cmd is not clipped
+    (Table 3 gives no steering lock; the environment applies its own). NaN/inf raise ValueError.
+    """
+    u = np.asarray(u, dtype=np.float64)
+    if u.ndim < 1 or u.shape[-1] != len(CONTROL_FIELDS):
+        raise ValueError(f"control must have shape (..., {len(CONTROL_FIELDS)}), got {u.shape}")
+    if not np.isfinite(u).all():
+        for i, name in enumerate(CONTROL_FIELDS):
+            if not np.isfinite(u[..., i]).all():
+                raise ValueError(
+                    f"control field {name!r} is NaN/inf at batch index {_first_bad(u[..., i])}"
+                )
+    grip = np.asarray(grip, dtype=np.float64)
+    if not np.isfinite(grip).all():
+        raise ValueError("grip is NaN/inf")
+    if np.any(grip <= GRIP_RANGE[0]) or np.any(grip > GRIP_RANGE[1]):
+        raise ValueError(f"grip must lie in ({GRIP_RANGE[0]}, {GRIP_RANGE[1]}], got {grip}")
+    try:
+        shape = np.broadcast_shapes(batch_shape, u.shape[:-1], grip.shape)
+    except ValueError as err:
+        raise ValueError(
+            f"batch shapes do not broadcast: state {batch_shape}, control {u.shape[:-1]}, "
+            f"grip {grip.shape}"
+        ) from err
+    k = car_constants(params)
+    delta = np.broadcast_to(u[..., 0] / k.steer_ratio, shape)
+    gear = np.clip(np.rint(u[..., 3]), 1, len(k.gear_ratios)).astype(np.int64)
+    gear = np.broadcast_to(gear, shape)
+    return Controls(
+        delta_rad=delta,
+        sin_delta=np.sin(delta),
+        cos_delta=np.cos(delta),
+        throttle=np.broadcast_to(np.clip(u[..., 1], 0.0, 1.0), shape),
+        brake=np.broadcast_to(np.clip(u[..., 2], 0.0, 1.0), shape),
+        gear=gear,
+        tau=k.gear_ratios[gear - 1] * k.final_drive,
+        grip=np.broadcast_to(grip, shape),
+    )
+
+
+# --- C.2 slip angles ------------------------------------------------------------------------
+
+
+class Slip(NamedTuple):
+    alpha_front_rad: np.ndarray
+    alpha_rear_rad: np.ndarray
+    dynamic_weight: np.ndarray
+    """Blend weight of the dynamic model, 0 (kinematic, at rest) .. 1 (above kin_hi_mps)."""
+
+
+def slip_angles(x: np.ndarray, c: Controls, k: CarConstants, ls: LowSpeed = LOW_SPEED) -> Slip:
+    """C.2 with restoring signs: alpha_f = delta - atan2(vy + r l_f, vx), alpha_r =
+    -atan2(vy - r l_r, vx) (issue convention: F_y = +F_z MF(alpha) then opposes the slip).
+
+    |vx| is floored at slip_floor_mps; for vx < 0 (only reachable in a spin) the steering
+    term changes sign, as for a wheel rolling backwards.
+    """
+    vx, vy, r = x[..., 3], x[..., 4], x[..., 5]
+    vx_abs = np.abs(vx)
+    vx_floor = np.maximum(vx_abs, ls.slip_floor_mps)
+    steer = np.where(vx >= 0.0, c.delta_rad, -c.delta_rad)
+    alpha_f = steer - np.arctan2(vy + r * k.lf_m, vx_floor)
+    alpha_r = -np.arctan2(vy - r * k.lr_m, vx_floor)
+    speed = np.hypot(vx, vy)
+    s = np.clip((speed - ls.kin_lo_mps) / (ls.kin_hi_mps - ls.kin_lo_mps), 0.0, 1.0)
+    return Slip(alpha_f, alpha_r, s * s * (3.0 - 2.0 * s))
+
+
+# --- C.5 drivetrain and engine torque ---------------------------------------------------------
+
+
+def engine_rpm(vx_mps: np.ndarray, tau: np.ndarray, k: CarConstants) -> np.ndarray:
+    """C.5: rpm = clip(vx tau / R_w * 60 / 2pi, RPM_min, RPM_max)."""
+    return np.clip(vx_mps * tau * (RPM_PER_RADPS / k.wheel_radius_m), k.rpm_min, k.rpm_max)
+
+
+def engine_force(vx_mps: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
+    """C.5: F_eng = T(rpm) D tau / R_w, T linearly interpolated in Table 5."""
+    rpm = engine_rpm(vx_mps, c.tau, k)
+    torque_nm = np.interp(rpm, k.torque_rpm, k.torque_nm)
+    return torque_nm * c.throttle * c.tau / k.wheel_radius_m
+
+
+# --- C.6 longitudinal forces and drag ---------------------------------------------------------
+
+
+class Longitudinal(NamedTuple):
+    drag_n: np.ndarray  # F_drag
+    fx_front_n: np.ndarray  # F_xf before the capacity clip
+    fx_rear_n: np.ndarray  # F_xr before the capacity clip
+
+
+def longitudinal_forces(
+    vx_mps: np.ndarray, c: Controls, k: CarConstants, ls: LowSpeed = LOW_SPEED
+) -> Longitudinal:
+    """C.6 demands: drag -1/2 rho C_D S vx|vx|; brakes -C_B B ramp(vx); rear adds F_eng.
+
+    ramp(vx) = clip(vx / stop_mps, -1, 1) replaces 1[vx > 0]: equal above stop_mps, and it
+    makes vx = 0 a resting point, so braking to a stop never reverses the car.
+    """
+    drag = -k.half_rho_s * k.drag_coeff * vx_mps * np.abs(vx_mps)
+    ramp = np.clip(vx_mps * (1.0 / ls.stop_mps), -1.0, 1.0) * c.brake
+    fx_front = -k.brake_front_n * ramp
+    fx_rear = engine_force(vx_mps, c, k) - k.brake_rear_n * ramp
+    return Longitudinal(drag, fx_front, fx_rear)
+
+
+# --- C.1 rigid-body kinematics and dynamics ---------------------------------------------------
+
+
+def rigid_body(
+    x: np.ndarray,
+    c: Controls,
+    k: CarConstants,
+    drag_n: np.ndarray,
+    fx_front_n: np.ndarray,
+    fy_front_n: np.ndarray,
+    fx_rear_n: np.ndarray,
+    fy_rear_n: np.ndarray,
+    dynamic_weight: np.ndarray,
+    ls: LowSpeed = LOW_SPEED,
+) -> np.ndarray:
+    """C.1 equations of motion, with lateral forces faded in by the low-speed blend weight w.
+
+    Below kin_hi_mps, vy and r also relax (time constant kin_tau_s, weight 1 - w) to the
+    kinematic bicycle: r_kin = vx tan(delta) / w_b, vy_kin = r_kin l_r (rear axle not slipping).
+    Returns xdot (..., 6).
+    """
+    psi, vx, vy, r = x[..., 2], x[..., 3], x[..., 4], x[..., 5]
+    w = dynamic_weight
+    fyf = w * fy_front_n
+    fyr = w * fy_rear_n
+    # front axle force in the body frame (tyre frame rotated by delta)
+    front_x = fx_front_n * c.cos_delta - fyf * c.sin_delta
+    front_y = fx_front_n * c.sin_delta + fyf * c.cos_delta
+    xdot = np.empty(np.broadcast_shapes(x.shape, c.delta_rad.shape + (6,)))
+    cos_psi, sin_psi = np.cos(psi), np.sin(psi)
+    xdot[..., 0] = vx * cos_psi - vy * sin_psi
+    xdot[..., 1] = vx * sin_psi + vy * cos_psi
+    xdot[..., 2] = r
+    inv_m = 1.0 / k.mass_kg
+    xdot[..., 3] = (drag_n + fx_rear_n + front_x) * inv_m + vy * r
+    vy_dot = (fyr + front_y) * inv_m - vx * r
+    r_dot = (front_y * k.lf_m - fyr * k.lr_m) * (1.0 / k.iz_kgm2)
+    r_kin = vx * np.tan(c.delta_rad) * (1.0 / k.wheelbase_m)
+    one_minus_w = (1.0 - w) * (1.0 / ls.kin_tau_s)
+    xdot[..., 4] = vy_dot + one_minus_w * (r_kin * k.lr_m - vy)
+    xdot[..., 5] = r_dot + one_minus_w * (r_kin - r)
+    return xdot
+
+
+def total_accelerations(x: np.ndarray, xdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """C.1: a_x = vx_dot - r vy, a_y = vy_dot + vx r, m/s^2."""
+    vx, vy, r = x[..., 3], x[..., 4], x[..., 5]
+    return xdot[..., 3] - r * vy, xdot[..., 4] + vx * r
+
+
+# --- integration ------------------------------------------------------------------------------
+
+DerivativeFn = Callable[[np.ndarray, Controls, CarConstants], np.ndarray]
+
+
+def rk4_period(f: DerivativeFn, x: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
+    """One 25 Hz control period: SUBSTEPS classical RK4 steps of SUBSTEP_DT_S, u held."""
+    h = SUBSTEP_DT_S
+    for _ in range(SUBSTEPS):
+        k1 = f(x, c, k)
+        k2 = f(x + (0.5 * h) * k1, c, k)
+        k3 = f(x + (0.5 * h) * k2, c, k)
+        k4 = f(x + h * k3, c, k)
+        x = x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+    return x
+
+
+def derivatives_api(
+    f: DerivativeFn, x: np.ndarray, u: np.ndarray, params: CarParams | None, grip
+) -> np.ndarray:
+    """Public `derivatives` of a variant: check inputs, prepare controls, evaluate f."""
+    params = F3 if params is None else params
+    x = check_state(x)
+    c = prepare_controls(u, params, grip, x.shape[:-1])
+    return f(x, c, car_constants(params))
+
+
+def step_api(
+    f: DerivativeFn, x: np.ndarray, u: np.ndarray, params: CarParams | None, grip
+) -> np.ndarray:
+    """Public `step` of a variant: one control period from checked inputs."""
+    params = F3 if params is None else params
+    x = check_state(x)
+    c = prepare_controls(u, params, grip, x.shape[:-1])
+    x = np.broadcast_to(x, c.delta_rad.shape + (6,))
+    return rk4_period(f, x, c, car_constants(params))
+
+
+# --- the Dynamics protocol, shared by both ODE variants -----------------------------------------
+
+
+class AxleForces(NamedTuple):
+    """Everything a variant computes on the way to xdot (used by telemetry)."""
+
+    slip: Slip
+    fz_front_n: np.ndarray
+    fz_rear_n: np.ndarray
+    drag_n: np.ndarray
+    fx_front_n: np.ndarray
+    fy_front_n: np.ndarray
+    fx_rear_n: np.ndarray
+    fy_rear_n: np.ndarray
+    fy_front_capacity_n: np.ndarray
+    """Lateral capacity of the front axle (D_fy F_zf grip): normalises force feedback."""
+
+
+class BicycleDynamics:
+    """Dynamics protocol (pia.dynamics.protocol) over an ODE variant given by `forces_fn`."""
+
+    state_dim = 6
+    name = "bicycle"
+
+    def __init__(self, params: CarParams | None = None) -> None:
+        self.params = F3 if params is None else params
+
+    # subclasses provide these two
+    def _forces(self, x: np.ndarray, c: Controls, k: CarConstants) -> AxleForces:
+        raise NotImplementedError
+
+    def _derivatives(self, x: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
+        raise NotImplementedError
+
+    def initial_state(
+        self, x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray, speed_mps: np.ndarray
+    ) -> np.ndarray:
+        """(N, 6) states at the given poses with vx = speed, vy = r = 0."""
+        cols = np.broadcast_arrays(
+            *(
+                np.atleast_1d(np.asarray(a, dtype=np.float64))
+                for a in (x_m, y_m, yaw_rad, speed_mps)
+            )
+        )
+        state = np.zeros(cols[0].shape + (6,))
+        for i, col in enumerate(cols):
+            state[..., i] = col
+        return check_state(state)
+
+    def step(self, state: np.ndarray, control: np.ndarray, grip: np.ndarray) -> np.ndarray:
+        return step_api(self._derivatives, state, control, self.params, grip)
+
+    def telemetry(self, state: np.ndarray, control: np.ndarray, grip: np.ndarray) -> Telemetry:
+        """Telemetry at `state` under `control` (accelerations from C.1, rpm from C.5).
+
+        force_feedback = F_yf / (D_fy F_zf grip) after the friction ellipse and the low-speed
+        fade, in [-1, 1]; positive when the front tyres push the nose to the left (left turn).
+        """
+        x = check_state(state)
+        c = prepare_controls(control, self.params, grip, x.shape[:-1])
+        k = car_constants(self.params)
+        x = np.broadcast_to(x, c.delta_rad.shape + (6,))
+        f = self._forces(x, c, k)
+        xdot = self._derivatives(x, c, k)
+        ax, ay = total_accelerations(x, xdot)
+        g = self.params.gravity_mps2
+        alpha_f = np.rad2deg(f.slip.alpha_front_rad)
+        alpha_r = np.rad2deg(f.slip.alpha_rear_rad)
+        slip_deg = np.stack([alpha_f, alpha_f, alpha_r, alpha_r], axis=-1)  # (N, 4)
+        ffb = f.slip.dynamic_weight * f.fy_front_n / (f.fy_front_capacity_n + LOW_SPEED.eps_n)
+        return Telemetry(
+            x_m=x[..., 0].copy(),
+            y_m=x[..., 1].copy(),
+            yaw_rad=x[..., 2].copy(),
+            vx_mps=x[..., 3].copy(),
+            vy_mps=x[..., 4].copy(),
+            yaw_rate_radps=x[..., 5].copy(),
+            ax_g=ax / g,
+            ay_g=ay / g,
+            rpm=engine_rpm(x[..., 3], c.tau, k),
+            gear=c.gear.copy(),
+            slip_angle_deg=slip_deg,
+            force_feedback=np.clip(ffb, -1.0, 1.0),
+            steer_wheel_deg=np.rad2deg(c.delta_rad * k.steer_ratio),
+        )
+
+    def params_digest(self) -> str:
+        return f"{self.name}:{self.params.digest()}"
