@@ -1,0 +1,222 @@
+"""Configuration of the PIA-MBRL pipeline (Algorithm 1), as frozen dataclasses and presets.
+
+One `RunConfig` describes a whole experiment: which datasets build the offline buffer (A),
+how long to pretrain (B), and where to finetune (C). Presets are named instances, not code
+paths: `smoke` (CI, minutes), `default` (the README's first command), `mini` (a small but
+meaningful experiment, ~2 h on a 2-core CPU) and `paper` (the paper's sizes, for a GPU).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class BufferConfig:
+    """Stage A: which datasets to generate and merge into B_offline."""
+
+    sim_tracks: tuple[str, ...] = ()
+    """Tracks with target-simulator datasets (the paper's AC datasets, e.g. its 6T split)."""
+    ode_tracks: tuple[str, ...] = ()
+    """Tracks with ODE datasets (PIA-MBRL-ODE adds ODE data of the held-out tracks, Sec. 4.2)."""
+    ode_dynamics: str = "ode"
+    """Dynamics of the synthetic datasets: 'ode' or 'ode_simplified' (Appendix F.9)."""
+    generator: str = "driver"
+    """'driver': the reference driver with exploration noise (fast, documented alternative);
+    'sac': SAC trained per track and dataset (the paper's generator, Section 4.1)."""
+    episodes: int = 4
+    """Episodes per dataset (generator 'driver')."""
+    num_envs: int = 4
+    """Cars driven in parallel per dataset."""
+    max_episode_steps: int = 1500
+    """Episode cap while generating data, steps at 25 Hz."""
+    driver_noise: float = 0.3
+    """Std of the exploration noise added to the reference driver's actions (action units)."""
+    sac_steps: int = 20000
+    """Environment steps of SAC per dataset (generator 'sac')."""
+    sim_fraction: float = 1.0
+    """Fraction of each simulator dataset's episodes used in the buffer (Appendix F.7)."""
+    ode_fraction: float = 1.0
+    """Fraction of each ODE dataset's episodes used in the buffer (Appendix F.7 sweeps it)."""
+
+    def __post_init__(self) -> None:
+        if self.generator not in ("driver", "sac"):
+            raise ValueError(f"buffer.generator {self.generator!r}: choose 'driver' or 'sac'")
+        if self.ode_dynamics not in ("ode", "ode_simplified"):
+            raise ValueError(
+                f"buffer.ode_dynamics {self.ode_dynamics!r}: choose 'ode' or 'ode_simplified'"
+            )
+        for name in ("sim_fraction", "ode_fraction"):
+            if not 0.0 < getattr(self, name) <= 1.0:
+                raise ValueError(f"buffer.{name} must be in (0, 1], got {getattr(self, name)}")
+        for name in ("episodes", "num_envs", "max_episode_steps", "sac_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"buffer.{name} must be >= 1, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """The TD-MPC2 agent: a preset of pia.tdmpc2 plus the paper's switches (Section 3.4)."""
+
+    preset: str = "small"
+    """pia.tdmpc2 preset: 'tiny', 'small' (~1M parameters) or 'paper' (~5M, Table 18)."""
+    uncertainty: str = "tdmpc2"
+    """Planner regularisation: 'tdmpc2', 'fowm' or 'none' (ablation, Appendix F.4)."""
+    task_conditioning: str = "all"
+    """'all': one-hot track and source ids on every input; 'none' (ablation, Appendix F.4)."""
+    batch_size: int = 256
+    """Sequences per update (Table 18 uses 1024; smaller presets use less)."""
+    num_samples: int = 512
+    """MPPI population (Table 18: 512)."""
+    iterations: int = 6
+    """MPPI iterations (Table 18: 6)."""
+
+
+@dataclass(frozen=True)
+class PretrainConfig:
+    """Stage B: offline TD-MPC2 on B_offline."""
+
+    steps: int = 2000
+    """Gradient updates N_pre."""
+    checkpoint_every: int = 500
+    """Updates between checkpoints (resume point)."""
+    log_every: int = 100
+    """Updates between metric lines."""
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    """Stage C: online finetuning on a held-out track and surface in the target simulator."""
+
+    track: str = ""
+    """Held-out track (empty: the first test track of the built-in split)."""
+    surface: str = "optimal"
+    """'optimal', 'green' or 'dusty' (Appendix B.2)."""
+    dynamics: str = "target"
+    """Environment E of Algorithm 1: the target simulator (Assetto Corsa's role)."""
+    episodes: int = 10
+    """Online episodes N_ep."""
+    max_episode_steps: int = 1500
+    """Episode cap, steps at 25 Hz (the paper: 15,000)."""
+    updates_per_step: float = 1.0
+    """Updates after each episode per collected step (UTD 1, train-after-collect, Sec. 3.4)."""
+    online_fraction: float = 0.5
+    """Share of each batch from B_online (Algorithm 1 lines 21-23: 50/50)."""
+    eval_episodes: int = 1
+    """Episodes of `cli.py eval` (planner without exploration noise)."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """A whole PIA-MBRL experiment."""
+
+    name: str = "default"
+    """Preset or experiment name (recorded in the run directory)."""
+    seed: int = 0
+    """Seed of every random stream (generation, sampling, agent, environment)."""
+    buffer: BufferConfig = field(default_factory=BufferConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    pretrain: PretrainConfig = field(default_factory=PretrainConfig)
+    finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, blob: dict[str, Any]) -> RunConfig:
+        """Inverse of `to_dict`; unknown keys are an error naming them."""
+        return _from_dict(cls, blob, "config")
+
+
+def _from_dict(cls, blob: dict[str, Any], where: str):
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(blob) - set(fields))
+    if unknown:
+        raise ValueError(f"{where}: unknown keys {unknown}; known: {sorted(fields)}")
+    kwargs = {}
+    for name, value in blob.items():
+        ftype = fields[name].type
+        sub = _NESTED.get(ftype) if isinstance(ftype, str) else None
+        if sub is not None:
+            kwargs[name] = _from_dict(sub, value, f"{where}.{name}")
+        elif isinstance(value, list):
+            kwargs[name] = tuple(value)
+        else:
+            kwargs[name] = value
+    return cls(**kwargs)
+
+
+_NESTED = {
+    "BufferConfig": BufferConfig,
+    "AgentConfig": AgentConfig,
+    "PretrainConfig": PretrainConfig,
+    "FinetuneConfig": FinetuneConfig,
+}
+
+
+def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunConfig]:
+    """The named presets, given the built-in split (12 + 3 train tracks, 3 test tracks).
+
+    Every preset follows the paper's main setting, PIA-MBRL-ODE (Section 4.2): simulator
+    datasets on training tracks plus ODE datasets of the held-out tracks, then finetuning on a
+    held-out track in the target simulator.
+    """
+    test = test_tracks[0]
+    smoke = RunConfig(
+        name="smoke",
+        buffer=BufferConfig(
+            sim_tracks=tuple(train_tracks[:1]),
+            ode_tracks=(test,),
+            episodes=2,
+            num_envs=2,
+            max_episode_steps=150,
+        ),
+        agent=AgentConfig(preset="tiny", batch_size=32, num_samples=64, iterations=2),
+        pretrain=PretrainConfig(steps=40, checkpoint_every=20, log_every=10),
+        finetune=FinetuneConfig(track=test, episodes=2, max_episode_steps=100,
+                                updates_per_step=0.2),
+    )  # fmt: skip
+    default = RunConfig(
+        name="default",
+        buffer=BufferConfig(
+            sim_tracks=tuple(train_tracks[:3]),
+            ode_tracks=(test,),
+            episodes=4,
+            num_envs=4,
+            max_episode_steps=750,
+        ),
+        agent=AgentConfig(preset="tiny", batch_size=128, num_samples=256, iterations=4),
+        pretrain=PretrainConfig(steps=1500, checkpoint_every=250, log_every=50),
+        finetune=FinetuneConfig(track=test, episodes=5, max_episode_steps=750,
+                                updates_per_step=0.5),
+    )  # fmt: skip
+    mini = RunConfig(
+        name="mini",
+        buffer=BufferConfig(
+            sim_tracks=tuple(train_tracks[:6]),
+            ode_tracks=tuple(test_tracks),
+            episodes=8,
+            num_envs=8,
+            max_episode_steps=1500,
+        ),
+        agent=AgentConfig(preset="small", batch_size=256),
+        pretrain=PretrainConfig(steps=20000, checkpoint_every=1000, log_every=200),
+        finetune=FinetuneConfig(track=test, episodes=10, max_episode_steps=1500),
+    )
+    paper = RunConfig(
+        name="paper",
+        buffer=BufferConfig(
+            sim_tracks=tuple(train_tracks[:6]),
+            ode_tracks=tuple(test_tracks),
+            generator="sac",
+            sac_steps=6_000_000,
+            num_envs=64,
+            max_episode_steps=15000,
+        ),
+        agent=AgentConfig(preset="paper", batch_size=1024),
+        pretrain=PretrainConfig(steps=1_000_000, checkpoint_every=10000, log_every=1000),
+        finetune=FinetuneConfig(track=test, episodes=50, max_episode_steps=15000),
+    )
+    return {c.name: c for c in (smoke, default, mini, paper)}
