@@ -1,4 +1,4 @@
-"""`cli.py bench [NAME ...]`: run the benchmark scripts in bench/ (they print figures and ratios)."""
+"""`cli.py bench [NAME ...]`: run the benchmark scripts in bench/ (they print figures)."""
 
 from __future__ import annotations
 
