@@ -1,0 +1,81 @@
+"""Configuration of the racing environment: one frozen dataclass, every field documented."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from pia.env.actions import ActionConfig
+from pia.params import SURFACE_GRIP
+
+LOW_SPEED_RULES: dict[str, tuple[float, float]] = {
+    "paper": (5.0 / 3.6, 2.0),
+    "acgym": (1.0, 10.0),
+}
+"""Low-speed termination (threshold m/s, duration s): the paper's "< 5 km/h for > 2 s"
+(Appendix B.3, E) or ACGym code's 1 m/s for 10 s (TERMINAL_LIMIT_PROGRESS_SPEED/JUDGE_TIMEOUT)."""
+
+START_MODES = ("line", "random")
+
+REASONS = ("", "crash", "low_speed", "time_limit")
+"""Episode end reasons ('' while running), coded 0..3 in the core's state."""
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Static configuration of `RacingCore` / `RacingEnv` / `RacingVectorEnv`."""
+
+    surface: str = "optimal"
+    """'optimal' | 'green' | 'dusty': grip multiplier 1.00 / 0.94 / 0.86 (Appendix B.2)."""
+    green_gain_per_lap: float = 0.01
+    """Green surface: grip gained per start-line crossing, up to 1.00 (our rule for B.2's
+    'grip gradually increases as more laps are driven')."""
+    reward_alpha_per_m: float = 1.0 / 12.0
+    """alpha in r = v_kmh (1 - alpha |d|) / 300 (ACGym get_reward; Appendix B.3), 1/m."""
+    low_speed_rule: str = "paper"
+    """'paper' (5 km/h, 2 s) or 'acgym' (1 m/s, 10 s); see LOW_SPEED_RULES."""
+    low_speed_grace_s: float = 5.0
+    """The low-speed clock is armed once the car first reaches the threshold speed, or after
+    this many seconds, so a car starting from rest is not terminated before it could move."""
+    wheels_out_limit: int = 3
+    """Terminated when this many wheels or more are outside the borders (Appendix B.3)."""
+    track_width_m: float = 1.55
+    """Lateral distance between left and right wheel centres of the F3 car, m (our value:
+    FIA F3 cars have about 1.5-1.6 m; pia.params has no track width)."""
+    max_episode_steps: int = 15000
+    """Truncation: 600 s at 25 Hz (ACGym max_episode_py_time * 25)."""
+    start: str = "line"
+    """'line': on the racing line at the start line, at rest. 'random': a seeded random point
+    on the racing line at a feasible speed (data generation)."""
+    random_start_speed_frac: tuple[float, float] = (0.4, 0.8)
+    """'random' start: speed drawn uniformly in this fraction of the reference speed profile."""
+    actions: ActionConfig = field(default_factory=ActionConfig)
+    """Delta-action integration (pia.env.actions)."""
+
+    def __post_init__(self) -> None:
+        if self.surface not in SURFACE_GRIP:
+            raise ValueError(f"surface {self.surface!r}: choose one of {sorted(SURFACE_GRIP)}")
+        if self.low_speed_rule not in LOW_SPEED_RULES:
+            raise ValueError(
+                f"low_speed_rule {self.low_speed_rule!r}: choose one of {sorted(LOW_SPEED_RULES)}"
+            )
+        if self.start not in START_MODES:
+            raise ValueError(f"start {self.start!r}: choose one of {START_MODES}")
+        if self.max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be >= 1, got {self.max_episode_steps}")
+        if not 1 <= self.wheels_out_limit <= 4:
+            raise ValueError(f"wheels_out_limit must be in 1..4, got {self.wheels_out_limit}")
+        lo, hi = self.random_start_speed_frac
+        if not 0.0 <= lo <= hi:
+            raise ValueError(f"random_start_speed_frac must be 0 <= lo <= hi, got {(lo, hi)}")
+
+    @property
+    def base_grip(self) -> float:
+        return SURFACE_GRIP[self.surface]
+
+    @property
+    def low_speed_mps(self) -> float:
+        return LOW_SPEED_RULES[self.low_speed_rule][0]
+
+    @property
+    def low_speed_s(self) -> float:
+        return LOW_SPEED_RULES[self.low_speed_rule][1]

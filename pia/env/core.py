@@ -1,0 +1,353 @@
+"""The batched racing core: N cars on one track, in NumPy (ARCHITECTURE.md: the single env
+is this core with N = 1, so the vector env equals N single envs by construction).
+
+One `step` = actions -> held control (delta integration) -> dynamics step (25 Hz) ->
+automatic gearbox -> geometry (projection, rays, curvature, wheels) -> reward, laps,
+termination -> the 125-channel observation. Cars that are done stay frozen until reset.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from pia.dynamics.gearbox import shift
+from pia.dynamics.protocol import CONTROL_DT_S, Dynamics, Telemetry
+from pia.env import actions as act
+from pia.env import laps
+from pia.env import observation as ob
+from pia.env.config import REASONS, EnvConfig
+from pia.env.speed_profile import reference_speed
+from pia.params import F3, CarParams
+
+MAX_LAPS = 128
+"""Lap-time slots kept per car (600 s episodes of >= 5 s laps); count and best go beyond."""
+
+
+def wheel_positions(
+    x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray, lf_m: float, lr_m: float, tw_m: float
+) -> np.ndarray:
+    """World positions (N, 4, 2) of the fl, fr, rl, rr wheel centres: axles at +lf and -lr
+    from the CoG (Table 3), wheels at +-tw/2 (left positive)."""
+    bx = np.array([lf_m, lf_m, -lr_m, -lr_m])
+    by = np.array([0.5, -0.5, 0.5, -0.5]) * tw_m
+    c, s = np.cos(yaw_rad)[:, None], np.sin(yaw_rad)[:, None]
+    return np.stack([x_m[:, None] + c * bx - s * by, y_m[:, None] + s * bx + c * by], axis=-1)
+
+
+def reward(speed_mps: np.ndarray, gap_m: np.ndarray, alpha_per_m: float) -> np.ndarray:
+    """r = v_kmh (1 - alpha |d|) / 300 (ACGym get_reward; Appendix B.3), unclipped (N,)."""
+    return 3.6 * speed_mps * (1.0 - alpha_per_m * np.abs(gap_m)) / 300.0
+
+
+@dataclass
+class CarState:
+    """Dynamic state of N cars (all arrays have leading axis N); mutated by `RacingCore`."""
+
+    dyn: np.ndarray  # (N, D) dynamics state
+    held: np.ndarray  # (N, 3) [steer_wheel_deg, pedal, brake] in command units
+    gear: np.ndarray  # (N,) float, 1..6
+    steps: np.ndarray  # (N,) int, steps taken this episode
+    s_m: np.ndarray  # (N,) centerline arclength (projection hint)
+    su_m: np.ndarray  # (N,) unwrapped progress, m
+    su_start_m: np.ndarray  # (N,)
+    next_line_m: np.ndarray  # (N,)
+    timing: np.ndarray  # (N,) bool
+    lap_start_s: np.ndarray  # (N,)
+    crossings: np.ndarray  # (N,) int, start-line crossings (green-surface rubbering)
+    lap_count: np.ndarray  # (N,) int, timed laps completed
+    lap_times_s: np.ndarray  # (N, MAX_LAPS) NaN-padded
+    best_lap_s: np.ndarray  # (N,) NaN until a lap
+    low_count: np.ndarray  # (N,) int
+    low_armed: np.ndarray  # (N,) bool
+    distance_m: np.ndarray  # (N,)
+    ret: np.ndarray  # (N,) episodic return
+    reason: np.ndarray  # (N,) int code into REASONS
+    frame: np.ndarray  # (N, 25) current unscaled frame
+    control_report: np.ndarray  # (N, 3) reported [steer_deg, throttle, brake]
+    past_frames: np.ndarray  # (N, 3, 25)
+    past_controls: np.ndarray  # (N, 3, 3)
+    history: np.ndarray  # (N,) int, past steps available
+    obs: np.ndarray  # (N, 125) current observation
+    wheels_out: np.ndarray  # (N,) int, wheels outside the borders
+    raceline_s_m: np.ndarray  # (N,) racing-line arclength
+    gap_m: np.ndarray  # (N,) ACGym gap, negative = left of the line
+    tel: Telemetry | None = None  # telemetry of the current step
+
+
+class RacingCore:
+    """N cars on `track` driven by `dynamics` (pia.dynamics.protocol.Dynamics)."""
+
+    def __init__(
+        self,
+        track,
+        dynamics: Dynamics,
+        num_cars: int,
+        cfg: EnvConfig | None = None,
+        params: CarParams = F3,
+    ):
+        if num_cars < 1:
+            raise ValueError(f"num_cars must be >= 1, got {num_cars}")
+        cfg = cfg or EnvConfig()
+        self.track, self.dynamics, self.n, self.cfg, self.params = (
+            track, dynamics, num_cars, cfg, params,
+        )  # fmt: skip
+        self.dt_s = CONTROL_DT_S
+        self.length_m = float(track.length_m)
+        rl = track.raceline
+        self._rl_s = np.asarray(rl.s_m, dtype=np.float64)  # (M,)
+        self._rl_xy = np.asarray(rl.xy, dtype=np.float64)  # (M, 2)
+        self._rl_len = float(rl.length_m)
+        d = np.roll(self._rl_xy, -1, axis=0) - self._rl_xy
+        self._rl_heading = np.arctan2(d[:, 1], d[:, 0])  # (M,) heading of each segment
+        ds = float(np.median(np.diff(self._rl_s)))
+        self._rl_vref = reference_speed(rl.curvature_1pm, ds, mu=1.0, mu_brake=0.8, v_max_mps=60.0)
+        self._low_steps = int(round(cfg.low_speed_s / self.dt_s))
+        self._grace_steps = int(round(cfg.low_speed_grace_s / self.dt_s))
+        self.rngs = [np.random.default_rng() for _ in range(num_cars)]
+        self.state = self._empty_state()
+
+    # -- reset ---------------------------------------------------------------------------
+    def _empty_state(self) -> CarState:
+        n, z = self.n, np.zeros(self.n)
+        return CarState(
+            dyn=np.zeros((n, self.dynamics.state_dim)),
+            held=np.tile(act.INITIAL_HELD, (n, 1)),
+            gear=np.ones(n),
+            steps=np.zeros(n, dtype=np.int64),
+            s_m=z.copy(), su_m=z.copy(), su_start_m=z.copy(), next_line_m=z.copy(),
+            timing=np.zeros(n, dtype=bool), lap_start_s=z.copy(),
+            crossings=np.zeros(n, dtype=np.int64), lap_count=np.zeros(n, dtype=np.int64),
+            lap_times_s=np.full((n, MAX_LAPS), np.nan), best_lap_s=np.full(n, np.nan),
+            low_count=np.zeros(n, dtype=np.int64), low_armed=np.zeros(n, dtype=bool),
+            distance_m=z.copy(), ret=z.copy(), reason=np.zeros(n, dtype=np.int64),
+            frame=np.zeros((n, ob.FRAME_DIM)), control_report=np.zeros((n, 3)),
+            past_frames=np.zeros((n, ob.HISTORY_LEN, ob.FRAME_DIM)),
+            past_controls=np.zeros((n, ob.HISTORY_LEN, 3)),
+            history=np.zeros(n, dtype=np.int64), obs=np.zeros((n, ob.OBS_DIM)),
+            wheels_out=np.zeros(n, dtype=np.int64), raceline_s_m=z.copy(), gap_m=z.copy(),
+        )  # fmt: skip
+
+    def seed(self, seeds: Sequence[int | None]) -> None:
+        """One generator per car (car i of a vector env seeded like a single env)."""
+        for i, s in zip(range(self.n), seeds, strict=True):
+            self.rngs[i] = np.random.default_rng(s)
+
+    def _raceline_pose(self, rl_s_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s = np.mod(rl_s_m, self._rl_len)
+        x = np.interp(s, self._rl_s, self._rl_xy[:, 0], period=self._rl_len)
+        y = np.interp(s, self._rl_s, self._rl_xy[:, 1], period=self._rl_len)
+        i = np.minimum(np.searchsorted(self._rl_s, s, side="right") - 1, len(self._rl_s) - 1)
+        return np.stack([x, y], axis=-1), self._rl_heading[i]
+
+    def start_poses(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Start xy (K, 2), yaw (K,), speed (K,) of cars `idx` (cfg.start)."""
+        k = len(idx)
+        if self.cfg.start == "line":
+            line = self.track.project(np.asarray(self.track.start_xy, float)[None], None)
+            rl_s = np.repeat(line.raceline_s_m, k)
+            speed = np.zeros(k)
+        else:
+            u = np.array([self.rngs[i].random(2) for i in idx]).reshape(k, 2)  # (K, 2)
+            rl_s = u[:, 0] * self._rl_len
+            lo, hi = self.cfg.random_start_speed_frac
+            vref = np.interp(rl_s, self._rl_s, self._rl_vref, period=self._rl_len)
+            speed = (lo + (hi - lo) * u[:, 1]) * vref
+        xy, yaw = self._raceline_pose(rl_s)
+        return xy, yaw, speed
+
+    def start_gear(self, speed_mps: np.ndarray) -> np.ndarray:
+        """Lowest gear whose engine speed at `speed_mps` is below 6500 rpm (C.5 rpm formula)."""
+        p = self.params
+        ratios = np.asarray(p.gear_ratios) * p.final_drive  # (6,)
+        rpm = speed_mps[:, None] * ratios[None] / p.wheel_radius_m * 60.0 / (2 * np.pi)
+        ok = rpm <= 6500.0
+        return np.where(ok.any(axis=1), ok.argmax(axis=1) + 1, len(ratios)).astype(float)
+
+    def reset(self, idx: np.ndarray | None = None) -> np.ndarray:
+        """Reset cars `idx` (default all) to a start state; returns observations (N, 125)."""
+        idx = np.arange(self.n) if idx is None else np.asarray(idx, dtype=np.int64)
+        st, fresh = self.state, self._empty_state()
+        xy, yaw, speed = self.start_poses(idx)
+        for name in vars(fresh):
+            value = getattr(fresh, name)
+            if isinstance(value, np.ndarray):
+                getattr(st, name)[idx] = value[idx]
+        st.dyn[idx] = self.dynamics.initial_state(xy[:, 0], xy[:, 1], yaw, speed)
+        st.gear[idx] = self.start_gear(speed)
+        proj = self.track.project(xy, None)
+        s0 = np.asarray(proj.s_m, float)
+        if self.cfg.start == "line":  # lap 1 is timed from t = 0 at the line
+            su = laps.wrap_delta(s0, self.length_m)
+            st.next_line_m[idx] = self.length_m
+            st.timing[idx] = True
+        else:  # out-lap: the first crossing starts the clock
+            su = s0
+            st.next_line_m[idx] = self.length_m
+        st.s_m[idx], st.su_m[idx], st.su_start_m[idx] = s0, su, su
+        self._observe(idx, first=True)
+        return st.obs
+
+    # -- step ----------------------------------------------------------------------------
+    def grip(self) -> np.ndarray:
+        """Surface grip multiplier (N,) (Appendix B.2): green gains `green_gain_per_lap` per
+        start-line crossing, up to 1.00."""
+        base = np.full(self.n, self.cfg.base_grip)
+        if self.cfg.surface == "green":
+            base = np.minimum(1.0, base + self.cfg.green_gain_per_lap * self.state.crossings)
+        return base
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Advance all live cars; returns obs (N, 125), reward (N,), terminated (N,),
+        truncated (N,). Cars already done must be reset first (they would stay frozen)."""
+        a = act.validate(action, self.n)
+        st = self.state
+        live = st.reason == 0
+        idx = slice(None) if live.all() else np.flatnonzero(live)  # slices avoid copies
+        rows = np.arange(self.n)[idx]
+        st.held[idx] = act.integrate(st.held[idx], a[idx], self.cfg.actions)
+        control = act.to_control(st.held[idx], st.gear[idx])  # (K, 4)
+        grip = self.grip()[idx]
+        st.dyn[idx] = self.dynamics.step(st.dyn[idx], control, grip)
+        st.steps[idx] += 1
+        # push the previous frame into the history before observing the new one
+        st.past_frames[idx] = np.roll(st.past_frames[idx], -1, axis=1)
+        st.past_frames[idx, -1] = st.frame[idx]
+        st.past_controls[idx] = np.roll(st.past_controls[idx], -1, axis=1)
+        st.past_controls[idx, -1] = st.control_report[idx]
+        st.history[idx] += 1
+        prev_xy = np.stack([st.tel.x_m[idx], st.tel.y_m[idx]], axis=-1)
+        t_prev = (st.steps[idx] - 1) * self.dt_s
+        su_prev = st.su_m[idx]
+        r = np.zeros(self.n)
+        r[idx] = self._observe(idx, first=False, control=control, grip=grip)
+        # laps (progress-based, laps.py)
+        crossed, lap_time, nl, timing, lap_start = laps.lap_crossings(
+            su_prev, st.su_m[idx], st.next_line_m[idx], st.timing[idx], st.lap_start_s[idx],
+            t_prev, self.dt_s, self.length_m,
+        )  # fmt: skip
+        st.next_line_m[idx], st.timing[idx], st.lap_start_s[idx] = nl, timing, lap_start
+        st.crossings[idx] += crossed
+        done_lap = ~np.isnan(lap_time)
+        for j in np.flatnonzero(done_lap):  # a lap ends every few hundred steps: cheap
+            i = rows[j]
+            if st.lap_count[i] < MAX_LAPS:
+                st.lap_times_s[i, st.lap_count[i]] = lap_time[j]
+            st.best_lap_s[i] = np.fmin(st.best_lap_s[i], lap_time[j])
+            st.lap_count[i] += 1
+        tel = st.tel
+        xy = np.stack([tel.x_m[idx], tel.y_m[idx]], axis=-1)
+        st.distance_m[idx] += np.hypot(*(xy - prev_xy).T)
+        st.ret[idx] += r[idx]
+        # termination (Appendix B.3): crash, low speed; truncation: time limit
+        st.low_count[idx], st.low_armed[idx] = laps.low_speed_counter(
+            st.low_count[idx], st.low_armed[idx], tel.speed_mps[idx], st.steps[idx],
+            self.cfg.low_speed_mps, self._grace_steps,
+        )  # fmt: skip
+        crash = st.wheels_out[idx] >= self.cfg.wheels_out_limit
+        slow = st.low_count[idx] > self._low_steps
+        limit = st.steps[idx] >= self.cfg.max_episode_steps
+        code = np.select([crash, slow, limit], [1, 2, 3], 0)
+        st.reason[idx] = code
+        terminated = np.zeros(self.n, dtype=bool)
+        truncated = np.zeros(self.n, dtype=bool)
+        terminated[idx] = (code == 1) | (code == 2)
+        truncated[idx] = code == 3
+        return st.obs, r, terminated, truncated
+
+    # -- observation ---------------------------------------------------------------------
+    def _observe(
+        self,
+        idx: np.ndarray,
+        first: bool,
+        control: np.ndarray | None = None,
+        grip: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Telemetry + geometry + observation of cars `idx`; returns their reward (K,)."""
+        st = self.state
+        if control is None:
+            control = act.to_control(st.held[idx], st.gear[idx])
+        if grip is None:
+            grip = self.grip()[idx]
+        tel = self.dynamics.telemetry(st.dyn[idx], control, grip)
+        self._store_telemetry(idx, tel)
+        xy = np.stack([tel.x_m, tel.y_m], axis=-1)  # (K, 2)
+        proj = self.track.project(xy, None if first else st.s_m[idx])
+        s_new = np.asarray(proj.s_m, float)
+        if not first:
+            st.su_m[idx] += laps.wrap_delta(s_new - st.s_m[idx], self.length_m)
+        st.s_m[idx] = s_new
+        gap = -np.asarray(proj.raceline_offset_m, float)  # ACGym: negative on the left
+        rl_s = np.asarray(proj.raceline_s_m, float)
+        rays = self.track.ray_distances(xy, tel.yaw_rad, ob.RAY_ANGLES_RAD, ob.MAX_RAY_M)
+        curv = self.track.raceline_curvature_ahead(rl_s, ob.CURVATURE_AHEAD_M)  # (K, 12)
+        p = self.params
+        wheels = wheel_positions(
+            tel.x_m, tel.y_m, tel.yaw_rad, p.lf_m, p.lr_m, self.cfg.track_width_m
+        )
+        out = (~self.track.contains(wheels, s_new)).sum(axis=1)  # (K,)
+        st.wheels_out[idx], st.raceline_s_m[idx], st.gap_m[idx] = out, rl_s, gap
+        st.frame[idx] = ob.frame_values(
+            tel.speed_mps, gap, tel.force_feedback, tel.rpm, tel.ay_g, tel.ax_g, tel.gear,
+            tel.yaw_rate_radps, tel.vx_mps, tel.vy_mps, tel.slip_angle_deg, rays,
+        )  # fmt: skip
+        st.control_report[idx] = np.stack([tel.steer_wheel_deg, control[:, 1], control[:, 2]], -1)
+        obs = ob.assemble(
+            st.frame[idx], out >= self.cfg.wheels_out_limit, curv, st.control_report[idx],
+            st.past_controls[idx], st.past_frames[idx], st.history[idx],
+        )  # fmt: skip
+        st.obs[idx] = obs
+        if not first:  # automatic gearbox for the next step (pia.dynamics.gearbox)
+            st.gear[idx] = shift(st.gear[idx], tel.rpm, throttle=control[:, 1])
+        return reward(tel.speed_mps, gap, self.cfg.reward_alpha_per_m)
+
+    def _store_telemetry(self, idx: np.ndarray | slice, tel: Telemetry) -> None:
+        """Keep the latest telemetry of every car (rows `idx` updated)."""
+        st = self.state
+        if st.tel is None:
+            if np.arange(self.n)[idx].shape[0] != self.n:
+                raise RuntimeError("reset all cars before a partial reset")
+            st.tel = Telemetry(**{k: np.array(v, dtype=float) for k, v in vars(tel).items()})
+            return
+        for k, v in vars(tel).items():
+            getattr(st.tel, k)[idx] = v
+
+    # -- info ----------------------------------------------------------------------------
+    def info(self, i: int) -> dict:
+        """The episode info of car i (what metrics.episode_metrics reads)."""
+        st = self.state
+        n_laps = int(st.lap_count[i])
+        times = st.lap_times_s[i, : min(n_laps, MAX_LAPS)]
+        return {
+            "reason": REASONS[int(st.reason[i])],
+            "lap_count": n_laps,
+            "lap_times_s": [float(t) for t in times],
+            "last_lap_s": float(times[-1]) if n_laps else float("nan"),
+            "best_lap_s": float(st.best_lap_s[i]),
+            "distance_m": float(st.distance_m[i]),
+            "progress_m": float(st.su_m[i] - st.su_start_m[i]),
+            "lap_progress": float(np.mod(st.s_m[i], self.length_m) / self.length_m),
+            "episode_return": float(st.ret[i]),
+            "episode_steps": int(st.steps[i]),
+            "wheels_out": int(st.wheels_out[i]),
+            "grip": float(self.grip()[i]),
+        }
+
+    def batch_info(self) -> dict[str, np.ndarray]:
+        """The same as `info`, as arrays over all cars (vector env infos)."""
+        st = self.state
+        return {
+            "reason": np.array([REASONS[c] for c in st.reason]),
+            "lap_count": st.lap_count.copy(),
+            "lap_times_s": st.lap_times_s.copy(),
+            "best_lap_s": st.best_lap_s.copy(),
+            "distance_m": st.distance_m.copy(),
+            "progress_m": st.su_m - st.su_start_m,
+            "lap_progress": np.mod(st.s_m, self.length_m) / self.length_m,
+            "episode_return": st.ret.copy(),
+            "episode_steps": st.steps.copy(),
+            "wheels_out": st.wheels_out.copy(),
+            "grip": self.grip(),
+        }

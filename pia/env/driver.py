@@ -1,0 +1,117 @@
+"""The reference driver: a classical batched controller for any dynamics on any track.
+
+Steering: pure pursuit on the racing line (look-ahead point at L = L0 + T v ahead along the
+line; tyre angle delta = atan(2 w_b y / L^2), y the point's lateral offset in the car frame),
+times the steering ratio (Table 3) for the steering-wheel angle.
+Speed: the curvature-limited profile with braking look-ahead of pia.env.speed_profile,
+read `preview_s` ahead; a proportional pedal / brake controller tracks it.
+`mu` is the grip/aggressiveness knob (the target simulator or a low-grip surface needs less).
+It outputs ACGym actions (deltas), so it drives the environment exactly as an agent does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pia.env import actions as act
+from pia.env.core import RacingCore
+from pia.env.speed_profile import reference_speed
+from pia.params import F3, CarParams
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """Reference-driver gains and limits."""
+
+    mu: float = 1.15
+    """Lateral friction coefficient assumed by the speed profile (aggressiveness), -."""
+    mu_brake: float = 0.9
+    """Longitudinal deceleration coefficient of the braking look-ahead, -."""
+    v_max_mps: float = 75.0
+    """Speed cap of the profile, m/s."""
+    lookahead_min_m: float = 6.0
+    """Pure-pursuit look-ahead at rest, m."""
+    lookahead_time_s: float = 0.45
+    """Look-ahead grows by this time times the speed, s."""
+    preview_s: float = 0.5
+    """The target speed is read this far ahead along the line (pedal lag), s."""
+    throttle_gain_per_mps: float = 0.5
+    """Throttle per m/s below the target speed."""
+    brake_gain_per_mps: float = 0.25
+    """Brake per m/s above the target speed."""
+
+
+class ReferenceDriver:
+    """Pure pursuit + speed profile for all cars of a `RacingCore` (batched)."""
+
+    def __init__(self, track, cfg: DriverConfig | None = None, params: CarParams = F3):
+        self.cfg = cfg or DriverConfig()
+        self.params = params
+        rl = track.raceline
+        self._s = np.asarray(rl.s_m, dtype=np.float64)  # (M,)
+        self._xy = np.asarray(rl.xy, dtype=np.float64)  # (M, 2)
+        self._len = float(rl.length_m)
+        ds = float(np.median(np.diff(self._s)))
+        c = self.cfg
+        self.v_ref_mps = reference_speed(rl.curvature_1pm, ds, c.mu, c.mu_brake, c.v_max_mps)
+
+    def target_speed(self, raceline_s_m: np.ndarray) -> np.ndarray:
+        """Speed profile (N,) at racing-line arclengths, m/s."""
+        return np.interp(raceline_s_m % self._len, self._s, self.v_ref_mps, period=self._len)
+
+    def controls(self, core: RacingCore) -> np.ndarray:
+        """Absolute commands (N, 3) [steer_wheel_deg, pedal, brake] in [-1, 1] units."""
+        c, p, st = self.cfg, self.params, core.state
+        tel = st.tel
+        v = tel.speed_mps  # (N,)
+        look = c.lookahead_min_m + c.lookahead_time_s * v
+        s_t = (st.raceline_s_m + look) % self._len
+        tx = np.interp(s_t, self._s, self._xy[:, 0], period=self._len)
+        ty = np.interp(s_t, self._s, self._xy[:, 1], period=self._len)
+        dx, dy = tx - tel.x_m, ty - tel.y_m
+        cy, sy = np.cos(tel.yaw_rad), np.sin(tel.yaw_rad)
+        lat = -sy * dx + cy * dy  # (N,) target offset to the left in the car frame
+        dist2 = np.maximum(dx**2 + dy**2, 1e-6)
+        delta_rad = np.arctan(2.0 * p.wheelbase_m * lat / dist2)  # pure pursuit
+        steer_deg = np.rad2deg(delta_rad) * p.steer_ratio
+        v_target = self.target_speed(st.raceline_s_m + c.preview_s * v)
+        err = v_target - v
+        throttle = np.clip(c.throttle_gain_per_mps * err, 0.0, 1.0)
+        brake = np.clip(-c.brake_gain_per_mps * err, 0.0, 1.0)
+        return np.stack([steer_deg, 2.0 * throttle - 1.0, 2.0 * brake - 1.0], axis=-1)
+
+    def act(self, core: RacingCore) -> np.ndarray:
+        """Environment actions (N, 3) that move the held command towards `controls`."""
+        return act.to_action(self.controls(core), core.state.held, core.cfg.actions)
+
+    def act_noisy(
+        self, core: RacingCore, rng: np.random.Generator, noise_std: float = 0.1
+    ) -> np.ndarray:
+        """`act` plus Gaussian action noise (N, 3), clipped to [-1, 1]: the pipeline's fast
+        'reference driver + noise' dataset generator."""
+        a = self.act(core)
+        return np.clip(a + noise_std * rng.standard_normal(a.shape), -1.0, 1.0)
+
+
+def drive(
+    core: RacingCore, policy, max_steps: int, max_laps: int | None = None, reset: bool = True
+) -> list[dict]:
+    """Run `policy(core) -> actions (N, 3)` on every car until it is done, has completed
+    `max_laps` laps, or `max_steps` steps have passed; returns each car's final info."""
+    if reset:
+        core.reset()
+    final: list[dict | None] = [None] * core.n
+    for _ in range(max_steps):
+        st = core.state
+        active = st.reason == 0
+        if max_laps is not None:
+            active &= st.lap_count < max_laps
+        for i in np.flatnonzero(~active):
+            if final[i] is None:  # the info when the car finished, not after it coasted on
+                final[i] = core.info(i)
+        if not active.any():
+            break
+        core.step(np.where(active[:, None], policy(core), 0.0))
+    return [f if f is not None else core.info(i) for i, f in enumerate(final)]

@@ -1,0 +1,158 @@
+"""`RacingEnv`: the single-car gymnasium environment, `RacingCore` with N = 1."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+from pia.dynamics.protocol import Dynamics
+from pia.dynamics.registry import make_dynamics
+from pia.env.config import EnvConfig
+from pia.env.core import RacingCore
+from pia.env.observation import OBS_DIM
+
+DEFAULT_TRACK = "stadium"
+"""Built-in analytic track used when none is given (pia.track.builtin_track_names())."""
+
+
+def observation_space() -> gymnasium.spaces.Box:
+    """Unbounded, as ACGym's: rays can reach 200 m and the gap is not clipped."""
+    return gymnasium.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+
+
+def action_space() -> gymnasium.spaces.Box:
+    """[steer, throttle, brake], each in [-1, 1] (Appendix B.3)."""
+    return gymnasium.spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+
+def make_config(config: EnvConfig | None = None, **overrides: Any) -> EnvConfig:
+    """An EnvConfig from a base config and keyword overrides (None values are ignored)."""
+    base = config or EnvConfig()
+    fields = {k: v for k, v in overrides.items() if v is not None}
+    unknown = sorted(set(fields) - set(EnvConfig.__dataclass_fields__))
+    if unknown:
+        raise TypeError(f"unknown environment option(s) {unknown}")
+    return EnvConfig(**{**base.__dict__, **fields})
+
+
+def make_core(
+    num_cars: int,
+    track: Any = DEFAULT_TRACK,
+    dynamics: str | Dynamics = "ode",
+    tracks_dir: str | Path | None = None,
+    config: EnvConfig | None = None,
+    **overrides: Any,
+) -> RacingCore:
+    """The batched core from the env's constructor arguments: `track` is a pia.track.Track
+    or a name for pia.track.load_track; `dynamics` a registry name or a Dynamics object."""
+    from pia.track import load_track
+
+    track_obj = load_track(track, tracks_dir=tracks_dir) if isinstance(track, str | Path) else track
+    dyn = make_dynamics(dynamics) if isinstance(dynamics, str) else dynamics
+    return RacingCore(track_obj, dyn, num_cars, make_config(config, **overrides))
+
+
+class RacingEnv(gymnasium.Env):
+    """Autonomous racing with ACGym's observation, action and reward interface (Appendix
+    B.3), on a pluggable dynamics model (ODE, simplified ODE, target simulator).
+
+    Observation (125,), float32, unbounded: pia.env.observation.LAYOUT, value / scale.
+
+    | idx    | channel                                  | unit     | scale |
+    |--------|------------------------------------------|----------|-------|
+    | 0      | speed                                    | m/s      | 80    |
+    | 1      | gap to the racing line (neg. = left)     | m        | 10    |
+    | 2      | force-feedback proxy F_yf / capacity     | -        | 1     |
+    | 3      | engine rpm                               | rpm      | 10000 |
+    | 4, 5   | lateral, longitudinal acceleration       | g        | 5     |
+    | 6      | gear, AC counting (2 = 1st)              | -        | 8     |
+    | 7      | yaw rate                                 | rad/s    | pi    |
+    | 8, 9   | body vx (forward), vy (left)             | m/s      | 80,20 |
+    | 10-13  | slip angles fl, fr, rl, rr               | deg      | 25    |
+    | 14-24  | 11 rays -90..+90 deg (right..left)       | m        | 200   |
+    | 25     | 3+ wheels outside the borders            | 0/1      | 1     |
+    | 26-37  | racing-line curvature +0..+275 m         | 1/m      | 0.1   |
+    | 38-46  | reported steer, throttle, brake t-3..t-1 | deg,-,-  | 450,1,1 |
+    | 47-49  | reported steer, throttle, brake at t     | deg,-,-  | 450,1,1 |
+    | 50-124 | channels 0-24 at t-3, t-2, t-1 (0 until 3 steps exist) | | |
+
+    Action (3,) in [-1, 1]: [steer, throttle, brake] as deltas on a held command starting at
+    [0, -1, -1]: 36 deg of steering-wheel angle per step up to the 240 deg lock, pedals 0.48
+    per step in [-1, 1] mapped to [0, 1]. Finite values outside [-1, 1] are clipped; NaN/inf
+    raise ValueError. `relative_actions=False` takes the action as the absolute command.
+
+    Reward: r = v_kmh (1 - alpha |gap|) / 300, alpha = 1/12 per m (ACGym), unclipped.
+
+    Start: on the racing line at the start line, at rest (`start="line"`), or at a seeded
+    random point on the racing line at a feasible speed (`start="random"`).
+
+    Termination: 3+ wheels outside the borders ('crash'); speed < 5 km/h for > 2 s once the
+    clock is armed ('low_speed'; `low_speed_rule="acgym"`: 1 m/s for 10 s). Truncation at
+    `max_episode_steps` (15,000 = 600 s at 25 Hz; 'time_limit').
+
+    info: reason, lap_count, lap_times_s (interpolated at the line), last_lap_s, best_lap_s,
+    distance_m, progress_m, lap_progress, episode_return, episode_steps, wheels_out, grip,
+    plus `extra_info` (ids the pipeline passes through).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(
+        self,
+        track: Any = DEFAULT_TRACK,
+        dynamics: str | Dynamics = "ode",
+        surface: str | None = None,
+        tracks_dir: str | Path | None = None,
+        max_episode_steps: int | None = None,
+        start: str | None = None,
+        relative_actions: bool = True,
+        render_mode: str | None = None,
+        config: EnvConfig | None = None,
+        extra_info: Mapping[str, Any] | None = None,
+        **overrides: Any,
+    ):
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode {render_mode!r}: choose None or 'rgb_array'")
+        cfg = make_config(
+            config, surface=surface, max_episode_steps=max_episode_steps, start=start, **overrides
+        )
+        if not relative_actions:
+            cfg = make_config(cfg, actions=dataclasses.replace(cfg.actions, relative=False))
+        self.core = make_core(1, track, dynamics, tracks_dir, cfg)
+        self.render_mode = render_mode
+        self.extra_info = dict(extra_info or {})
+        self.observation_space = observation_space()
+        self.action_space = action_space()
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self.core.seed([seed])
+        spec_steps = getattr(self.spec, "max_episode_steps", None)
+        if spec_steps is not None and spec_steps != self.core.cfg.max_episode_steps:
+            # gymnasium.make(max_episode_steps=...) keeps the kwarg for its TimeLimit wrapper;
+            # honour it here too so the info reason says 'time_limit'.
+            self.core.cfg = make_config(self.core.cfg, max_episode_steps=spec_steps)
+        obs = self.core.reset()
+        return obs[0].astype(np.float32), self._info()
+
+    def step(self, action):
+        if self.core.state.reason[0] != 0:
+            raise RuntimeError("the episode has ended: call reset() before step()")
+        obs, r, term, trunc = self.core.step(np.asarray(action, dtype=np.float64)[None])
+        return obs[0].astype(np.float32), float(r[0]), bool(term[0]), bool(trunc[0]), self._info()
+
+    def _info(self) -> dict:
+        return {**self.core.info(0), **self.extra_info}
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from pia.env.render import render_topdown
+
+        return render_topdown(self.core, car=0)
