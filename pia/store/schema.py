@@ -315,7 +315,9 @@ def fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def write_manifest(path: Path, meta: DatasetMeta, counts: Counts, commit: int) -> None:
+def write_manifest(
+    path: Path, meta: DatasetMeta, counts: Counts, commit: int, durable: bool = True
+) -> None:
     """Atomically replace `path/manifest.json`: write a temp file, fsync, os.replace, fsync
     the directory. Readers see the old manifest or the new one, never a torn one."""
     blob = json.dumps(manifest_blob(meta, counts, commit), indent=1, sort_keys=True).encode()
@@ -324,12 +326,14 @@ def write_manifest(path: Path, meta: DatasetMeta, counts: Counts, commit: int) -
         with os.fdopen(fd, "wb") as f:
             f.write(blob)
             f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                os.fsync(f.fileno())
         os.replace(tmp, path / MANIFEST)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    fsync_dir(path)
+    if durable:
+        fsync_dir(path)
 
 
 def npy_header(dtype: str, shape: tuple[int, ...]) -> bytes:

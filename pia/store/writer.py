@@ -121,6 +121,7 @@ class DatasetWriter:
         meta: DatasetMeta,
         chunk_transitions: int = 65536,
         chunk_episodes: int = 1024,
+        durable: bool = True,
     ):
         if chunk_transitions < 1 or chunk_episodes < 1:
             raise ValueError("chunk_transitions and chunk_episodes must be >= 1")
@@ -130,6 +131,7 @@ class DatasetWriter:
             meta = dataclasses.replace(meta, code_version=pia.__version__)
         self.path = Path(path)
         self.meta = meta
+        self.durable = durable
         self.path.mkdir(parents=True, exist_ok=True)
         self._lock_fd = os.open(self.path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
         try:
@@ -188,11 +190,12 @@ class DatasetWriter:
             self._commit(self.counts)
 
     def _commit(self, counts: Counts) -> None:
-        for f in self._files.values():
-            f.sync()
-        fsync_dir(self.path)
+        if self.durable:
+            for f in self._files.values():
+                f.sync()
+            fsync_dir(self.path)
         self.commit += 1
-        write_manifest(self.path, self.meta, counts, self.commit)
+        write_manifest(self.path, self.meta, counts, self.commit, durable=self.durable)
         self.counts = counts
 
     # ---- whole episodes -------------------------------------------------------------------

@@ -1,0 +1,108 @@
+"""`cli.py data info PATH...`: summary of datasets (episodes, steps, tracks, sources, return
+and length statistics). A PATH that is not a dataset but holds datasets one level down is
+expanded to them."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from pia.store.schema import MANIFEST
+
+
+def _expand(paths: list[str]) -> list[Path]:
+    out = []
+    for p in map(Path, paths):
+        if (p / MANIFEST).is_file():
+            out.append(p)
+            continue
+        inner = sorted(q.parent for q in p.glob(f"*/{MANIFEST}")) if p.is_dir() else []
+        if not inner:
+            raise FileNotFoundError(f"{p}: not a pia dataset and holds none")
+        out.extend(inner)
+    return out
+
+
+def _stats(x: np.ndarray) -> dict[str, float]:
+    if len(x) == 0:
+        return {}
+    return {
+        "mean": float(x.mean()),
+        "std": float(x.std()),
+        "min": float(x.min()),
+        "max": float(x.max()),
+    }
+
+
+def summarize(path: Path) -> dict:
+    """The summary `data info` prints for one dataset, as a JSON-ready dict."""
+    from pia.store.dataset import Dataset
+
+    ds = Dataset.open(path)
+    t = ds.episodes
+    return {
+        "path": str(path),
+        "meta": ds.meta.to_json(),
+        "episodes": ds.num_episodes,
+        "transitions": ds.num_transitions,
+        "terminated": int(t.terminated.sum()),
+        "truncated": int(t.truncated.sum()),
+        "return": _stats(t.ret),
+        "length": _stats(t.length.astype(np.float64)),
+    }
+
+
+def _fmt(s: dict[str, float]) -> str:
+    if not s:
+        return "n/a"
+    return f"mean {s['mean']:.4g} std {s['std']:.4g} min {s['min']:.4g} max {s['max']:.4g}"
+
+
+def run_info(args) -> int:
+    summaries = [summarize(p) for p in _expand(args.paths)]
+    if args.json:
+        print(json.dumps(summaries, indent=1))
+        return 0
+    for s in summaries:
+        m = s["meta"]
+        print(f"{s['path']}")
+        print(
+            f"  track {m['track_id']}  source {m['source_id']}  surface {m['surface']}  "
+            f"dynamics {m['dynamics'] or '-'}  policy {m['policy'] or '-'}  seed {m['seed']}"
+        )
+        print(
+            f"  layout {m['obs_layout']} (obs_dim {m['obs_dim']})  actions "
+            f"{m['action_semantics']} (act_dim {m['act_dim']})  pia {m['code_version']}"
+        )
+        print(
+            f"  episodes {s['episodes']}  steps {s['transitions']}  terminated "
+            f"{s['terminated']}  truncated {s['truncated']}"
+        )
+        print(f"  return: {_fmt(s['return'])}")
+        print(f"  length: {_fmt(s['length'])}")
+    if len(summaries) > 1:
+        tracks = sorted({s["meta"]["track_id"] for s in summaries})
+        sources = sorted({s["meta"]["source_id"] for s in summaries})
+        print(
+            f"total: {len(summaries)} datasets, "
+            f"{sum(s['episodes'] for s in summaries)} episodes, "
+            f"{sum(s['transitions'] for s in summaries)} steps, tracks {tracks}, "
+            f"sources {sources}"
+        )
+    return 0
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("data", help="inspect datasets of the transition store")
+    sub = parser.add_subparsers(dest="data_command", required=True)
+    info = sub.add_parser("info", help="summary: episodes, steps, tracks, sources, returns")
+    info.add_argument(
+        "paths",
+        nargs="+",
+        metavar="PATH",
+        help="dataset directory, or a folder of dataset directories",
+    )
+    info.add_argument("--json", action="store_true", help="print the summaries as JSON")
+    info.set_defaults(func=run_info)
