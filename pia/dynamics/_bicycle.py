@@ -78,6 +78,8 @@ class CarConstants(NamedTuple):
     rpm_max: float
     torque_rpm: np.ndarray  # (16,) Table 5
     torque_nm: np.ndarray  # (16,) Table 5
+    torque_slope_nm: np.ndarray  # (15,) torque rise per grid step
+    torque_step_rpm: float  # uniform breakpoint spacing, or 0 when not uniform
     steer_ratio: float
     brake_front_n: float
     brake_rear_n: float
@@ -93,6 +95,10 @@ def car_constants(params: CarParams) -> CarConstants:
     p = params
     wb = p.wheelbase_m
     half_rho_s = 0.5 * p.air_density_kgpm3 * p.ref_area_m2
+    rpm_grid = np.asarray(p.torque_map_rpm, dtype=np.float64)
+    torque = np.asarray(p.torque_map_nm, dtype=np.float64)
+    steps = np.diff(rpm_grid)
+    uniform = bool(np.all(steps > 0) and np.allclose(steps, steps[0], rtol=1e-12, atol=0.0))
     return CarConstants(
         mass_kg=p.mass_kg,
         iz_kgm2=p.yaw_inertia_kgm2,
@@ -110,8 +116,10 @@ def car_constants(params: CarParams) -> CarConstants:
         wheel_radius_m=p.wheel_radius_m,
         rpm_min=p.rpm_min,
         rpm_max=p.rpm_max,
-        torque_rpm=np.asarray(p.torque_map_rpm, dtype=np.float64),
-        torque_nm=np.asarray(p.torque_map_nm, dtype=np.float64),
+        torque_rpm=rpm_grid,
+        torque_nm=torque,
+        torque_slope_nm=np.diff(torque),
+        torque_step_rpm=float(steps[0]) if uniform else 0.0,
         steer_ratio=p.steer_ratio,
         brake_front_n=p.brake_front_n,
         brake_rear_n=p.brake_rear_n,
@@ -123,16 +131,29 @@ def car_constants(params: CarParams) -> CarConstants:
 
 
 class Controls(NamedTuple):
-    """A control u prepared once per control period (held over both RK4 substeps)."""
+    """A control u prepared once per control period (held over both RK4 substeps).
 
-    delta_rad: np.ndarray  # (...,) tyre steering angle, C.2: delta_cmd / steer_ratio
+    Every field is a float64 array of the batch shape; per-period products are folded in here
+    so the derivative evaluations (8 per step) redo none of them.
+    """
+
+    delta_rad: np.ndarray  # tyre steering angle, C.2: delta_cmd / steer_ratio
     sin_delta: np.ndarray
     cos_delta: np.ndarray
-    throttle: np.ndarray  # (...,) D in [0, 1]
-    brake: np.ndarray  # (...,) B in [0, 1]
-    gear: np.ndarray  # (...,) int, 1..6
-    tau: np.ndarray  # (...,) overall ratio gear_ratio[G-1] * final drive (C.5)
-    grip: np.ndarray  # (...,) surface grip multiplier
+    r_kin_gain: np.ndarray  # tan(delta) / w_b: kinematic yaw rate per unit vx, 1/m
+    throttle: np.ndarray  # D in [0, 1]
+    brake: np.ndarray  # B in [0, 1]
+    gear: np.ndarray  # int64, 1..6
+    tau: np.ndarray  # overall ratio gear_ratio[G-1] * final drive (C.5)
+    rpm_per_mps: np.ndarray  # C.5: tau / R_w * 60 / 2pi
+    drive_gain: np.ndarray  # C.5: D tau / R_w, N per N m of engine torque
+    brake_front_n: np.ndarray  # C.6: C_Bf B
+    brake_rear_n: np.ndarray  # C.6: C_Br B
+    grip: np.ndarray  # surface grip multiplier
+    peak_front: np.ndarray  # front Pacejka D times grip (lateral capacity per unit load)
+    peak_rear: np.ndarray  # rear Pacejka D times grip
+    long_cap_front: np.ndarray  # D_f^x times grip (C.6 capacity per unit load)
+    long_cap_rear: np.ndarray  # D_r^x times grip
 
 
 def _first_bad(a: np.ndarray) -> tuple[int, ...]:
@@ -160,7 +181,8 @@ def prepare_controls(
 
     Out-of-range values are clipped, not rejected (reference/ode.md): throttle and brake to
     [0, 1], gear rounded (C.5: g = round(G)) and clipped to 1..6. delta_cmd is not clipped
-    (Table 3 gives no steering lock; the environment applies its own). NaN/inf raise ValueError.
+    (Table 3 gives no steering lock; the environment applies its own). NaN/inf raise
+    ValueError naming the field; grip must be finite and in GRIP_RANGE.
     """
     u = np.asarray(u, dtype=np.float64)
     if u.ndim < 1 or u.shape[-1] != len(CONTROL_FIELDS):
@@ -184,18 +206,31 @@ def prepare_controls(
             f"grip {grip.shape}"
         ) from err
     k = car_constants(params)
-    delta = np.broadcast_to(u[..., 0] / k.steer_ratio, shape)
+    u = np.broadcast_to(u, shape + (len(CONTROL_FIELDS),))
+    delta = u[..., 0] / k.steer_ratio
+    throttle = np.minimum(np.maximum(u[..., 1], 0.0), 1.0)
+    brake = np.minimum(np.maximum(u[..., 2], 0.0), 1.0)
     gear = np.clip(np.rint(u[..., 3]), 1, len(k.gear_ratios)).astype(np.int64)
-    gear = np.broadcast_to(gear, shape)
+    tau = k.gear_ratios[gear - 1] * k.final_drive
+    grip = np.array(np.broadcast_to(grip, shape))
     return Controls(
         delta_rad=delta,
         sin_delta=np.sin(delta),
         cos_delta=np.cos(delta),
-        throttle=np.broadcast_to(np.clip(u[..., 1], 0.0, 1.0), shape),
-        brake=np.broadcast_to(np.clip(u[..., 2], 0.0, 1.0), shape),
+        r_kin_gain=np.tan(delta) / k.wheelbase_m,
+        throttle=throttle,
+        brake=brake,
         gear=gear,
-        tau=k.gear_ratios[gear - 1] * k.final_drive,
-        grip=np.broadcast_to(grip, shape),
+        tau=tau,
+        rpm_per_mps=tau * (RPM_PER_RADPS / k.wheel_radius_m),
+        drive_gain=throttle * tau / k.wheel_radius_m,
+        brake_front_n=k.brake_front_n * brake,
+        brake_rear_n=k.brake_rear_n * brake,
+        grip=grip,
+        peak_front=k.tire_front.D * grip,
+        peak_rear=k.tire_rear.D * grip,
+        long_cap_front=k.long_capacity_front * grip,
+        long_cap_rear=k.long_capacity_rear * grip,
     )
 
 
@@ -209,37 +244,46 @@ class Slip(NamedTuple):
     """Blend weight of the dynamic model, 0 (kinematic, at rest) .. 1 (above kin_hi_mps)."""
 
 
-def slip_angles(x: np.ndarray, c: Controls, k: CarConstants, ls: LowSpeed = LOW_SPEED) -> Slip:
+def slip_angles(xt: np.ndarray, c: Controls, k: CarConstants, ls: LowSpeed = LOW_SPEED) -> Slip:
     """C.2 with restoring signs: alpha_f = delta - atan2(vy + r l_f, vx), alpha_r =
     -atan2(vy - r l_r, vx) (issue convention: F_y = +F_z MF(alpha) then opposes the slip).
 
-    |vx| is floored at slip_floor_mps; for vx < 0 (only reachable in a spin) the steering
-    term changes sign, as for a wheel rolling backwards.
+    xt is the state with its field axis first, (6, ...). |vx| is floored at slip_floor_mps;
+    for vx < 0 (reachable only in a spin) the steering term changes sign, as for a wheel
+    rolling backwards.
     """
-    vx, vy, r = x[..., 3], x[..., 4], x[..., 5]
-    vx_abs = np.abs(vx)
-    vx_floor = np.maximum(vx_abs, ls.slip_floor_mps)
+    vx, vy, r = xt[3], xt[4], xt[5]
+    vx_floor = np.maximum(np.abs(vx), ls.slip_floor_mps)
     steer = np.where(vx >= 0.0, c.delta_rad, -c.delta_rad)
     alpha_f = steer - np.arctan2(vy + r * k.lf_m, vx_floor)
-    alpha_r = -np.arctan2(vy - r * k.lr_m, vx_floor)
-    speed = np.hypot(vx, vy)
-    s = np.clip((speed - ls.kin_lo_mps) / (ls.kin_hi_mps - ls.kin_lo_mps), 0.0, 1.0)
+    alpha_r = np.arctan2(r * k.lr_m - vy, vx_floor)
+    # smoothstep in the planar speed: kinematic below kin_lo_mps, dynamic above kin_hi_mps
+    speed = np.sqrt(vx * vx + vy * vy)
+    s = (speed - ls.kin_lo_mps) * (1.0 / (ls.kin_hi_mps - ls.kin_lo_mps))
+    s = np.minimum(np.maximum(s, 0.0), 1.0)
     return Slip(alpha_f, alpha_r, s * s * (3.0 - 2.0 * s))
 
 
 # --- C.5 drivetrain and engine torque ---------------------------------------------------------
 
 
-def engine_rpm(vx_mps: np.ndarray, tau: np.ndarray, k: CarConstants) -> np.ndarray:
+def engine_rpm(vx_mps: np.ndarray, rpm_per_mps: np.ndarray, k: CarConstants) -> np.ndarray:
     """C.5: rpm = clip(vx tau / R_w * 60 / 2pi, RPM_min, RPM_max)."""
-    return np.clip(vx_mps * tau * (RPM_PER_RADPS / k.wheel_radius_m), k.rpm_min, k.rpm_max)
+    return np.minimum(np.maximum(vx_mps * rpm_per_mps, k.rpm_min), k.rpm_max)
 
 
-def engine_force(vx_mps: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
-    """C.5: F_eng = T(rpm) D tau / R_w, T linearly interpolated in Table 5."""
-    rpm = engine_rpm(vx_mps, c.tau, k)
-    torque_nm = np.interp(rpm, k.torque_rpm, k.torque_nm)
-    return torque_nm * c.throttle * c.tau / k.wheel_radius_m
+def engine_torque(rpm: np.ndarray, k: CarConstants) -> np.ndarray:
+    """C.5: full-throttle torque T(rpm), N m, linear between the Table 5 breakpoints.
+
+    Table 5 is on a uniform 500 rpm grid, so the segment is found by arithmetic (a third of
+    np.interp's cost); a non-uniform map falls back to np.interp.
+    """
+    if k.torque_step_rpm <= 0.0:
+        return np.interp(rpm, k.torque_rpm, k.torque_nm)
+    last = len(k.torque_rpm) - 1
+    pos = np.minimum(np.maximum((rpm - k.torque_rpm[0]) * (1.0 / k.torque_step_rpm), 0.0), last)
+    seg = np.minimum(pos.astype(np.int64), last - 1)
+    return k.torque_nm[seg] + (pos - seg) * k.torque_slope_nm[seg]
 
 
 # --- C.6 longitudinal forces and drag ---------------------------------------------------------
@@ -254,15 +298,18 @@ class Longitudinal(NamedTuple):
 def longitudinal_forces(
     vx_mps: np.ndarray, c: Controls, k: CarConstants, ls: LowSpeed = LOW_SPEED
 ) -> Longitudinal:
-    """C.6 demands: drag -1/2 rho C_D S vx|vx|; brakes -C_B B ramp(vx); rear adds F_eng.
+    """C.5 + C.6 demands: drag -1/2 rho C_D S vx|vx|; brakes -C_B B ramp(vx); rear adds
+    F_eng = T(rpm) D tau / R_w.
 
     ramp(vx) = clip(vx / stop_mps, -1, 1) replaces 1[vx > 0]: equal above stop_mps, and it
-    makes vx = 0 a resting point, so braking to a stop never reverses the car.
+    makes vx = 0 a resting point, so braking to a stop never reverses the car. Drag vx|vx|
+    equals the appendix's vx^2 1[vx > 0] going forwards and opposes motion going backwards.
     """
-    drag = -k.half_rho_s * k.drag_coeff * vx_mps * np.abs(vx_mps)
-    ramp = np.clip(vx_mps * (1.0 / ls.stop_mps), -1.0, 1.0) * c.brake
-    fx_front = -k.brake_front_n * ramp
-    fx_rear = engine_force(vx_mps, c, k) - k.brake_rear_n * ramp
+    drag = (-k.half_rho_s * k.drag_coeff) * vx_mps * np.abs(vx_mps)
+    ramp = np.minimum(np.maximum(vx_mps * (1.0 / ls.stop_mps), -1.0), 1.0)
+    fx_front = -c.brake_front_n * ramp
+    f_eng = engine_torque(engine_rpm(vx_mps, c.rpm_per_mps, k), k) * c.drive_gain
+    fx_rear = f_eng - c.brake_rear_n * ramp
     return Longitudinal(drag, fx_front, fx_rear)
 
 
@@ -270,7 +317,7 @@ def longitudinal_forces(
 
 
 def rigid_body(
-    x: np.ndarray,
+    xt: np.ndarray,
     c: Controls,
     k: CarConstants,
     drag_n: np.ndarray,
@@ -285,73 +332,90 @@ def rigid_body(
 
     Below kin_hi_mps, vy and r also relax (time constant kin_tau_s, weight 1 - w) to the
     kinematic bicycle: r_kin = vx tan(delta) / w_b, vy_kin = r_kin l_r (rear axle not slipping).
-    Returns xdot (..., 6).
+    xt is (6, ...) field-first; returns xdot (6, ...) field-first.
     """
-    psi, vx, vy, r = x[..., 2], x[..., 3], x[..., 4], x[..., 5]
+    psi, vx, vy, r = xt[2], xt[3], xt[4], xt[5]
     w = dynamic_weight
     fyf = w * fy_front_n
     fyr = w * fy_rear_n
     # front axle force in the body frame (tyre frame rotated by delta)
     front_x = fx_front_n * c.cos_delta - fyf * c.sin_delta
     front_y = fx_front_n * c.sin_delta + fyf * c.cos_delta
-    xdot = np.empty(np.broadcast_shapes(x.shape, c.delta_rad.shape + (6,)))
+    xdot = np.empty(xt.shape)
     cos_psi, sin_psi = np.cos(psi), np.sin(psi)
-    xdot[..., 0] = vx * cos_psi - vy * sin_psi
-    xdot[..., 1] = vx * sin_psi + vy * cos_psi
-    xdot[..., 2] = r
+    xdot[0] = vx * cos_psi - vy * sin_psi
+    xdot[1] = vx * sin_psi + vy * cos_psi
+    xdot[2] = r
     inv_m = 1.0 / k.mass_kg
-    xdot[..., 3] = (drag_n + fx_rear_n + front_x) * inv_m + vy * r
+    xdot[3] = (drag_n + fx_rear_n + front_x) * inv_m + vy * r
     vy_dot = (fyr + front_y) * inv_m - vx * r
     r_dot = (front_y * k.lf_m - fyr * k.lr_m) * (1.0 / k.iz_kgm2)
-    r_kin = vx * np.tan(c.delta_rad) * (1.0 / k.wheelbase_m)
-    one_minus_w = (1.0 - w) * (1.0 / ls.kin_tau_s)
-    xdot[..., 4] = vy_dot + one_minus_w * (r_kin * k.lr_m - vy)
-    xdot[..., 5] = r_dot + one_minus_w * (r_kin - r)
+    r_kin = vx * c.r_kin_gain
+    relax = (1.0 - w) * (1.0 / ls.kin_tau_s)
+    xdot[4] = vy_dot + relax * (r_kin * k.lr_m - vy)
+    xdot[5] = r_dot + relax * (r_kin - r)
     return xdot
 
 
-def total_accelerations(x: np.ndarray, xdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """C.1: a_x = vx_dot - r vy, a_y = vy_dot + vx r, m/s^2."""
-    vx, vy, r = x[..., 3], x[..., 4], x[..., 5]
-    return xdot[..., 3] - r * vy, xdot[..., 4] + vx * r
+def total_accelerations(xt: np.ndarray, xdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """C.1: a_x = vx_dot - r vy, a_y = vy_dot + vx r, m/s^2 (field-first arrays)."""
+    vx, vy, r = xt[3], xt[4], xt[5]
+    return xdot[3] - r * vy, xdot[4] + vx * r
 
 
 # --- integration ------------------------------------------------------------------------------
 
 DerivativeFn = Callable[[np.ndarray, Controls, CarConstants], np.ndarray]
+"""f(xt (6, ...), controls, constants) -> xdot (6, ...), field axis first."""
 
 
-def rk4_period(f: DerivativeFn, x: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
+def rk4_period(f: DerivativeFn, xt: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
     """One 25 Hz control period: SUBSTEPS classical RK4 steps of SUBSTEP_DT_S, u held."""
     h = SUBSTEP_DT_S
     for _ in range(SUBSTEPS):
-        k1 = f(x, c, k)
-        k2 = f(x + (0.5 * h) * k1, c, k)
-        k3 = f(x + (0.5 * h) * k2, c, k)
-        k4 = f(x + h * k3, c, k)
-        x = x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-    return x
+        k1 = f(xt, c, k)
+        k2 = f(xt + (0.5 * h) * k1, c, k)
+        k3 = f(xt + (0.5 * h) * k2, c, k)
+        k4 = f(xt + h * k3, c, k)
+        k2 += k3
+        k2 *= 2.0
+        k2 += k1
+        k2 += k4
+        k2 *= h / 6.0
+        xt = xt + k2
+    return xt
+
+
+def prepare(
+    x: np.ndarray, u: np.ndarray, params: CarParams | None, grip
+) -> tuple[np.ndarray, Controls, CarConstants]:
+    """Checked inputs in the internal layout: state field-first (6, ...), contiguous."""
+    params = F3 if params is None else params
+    x = check_state(x)
+    c = prepare_controls(u, params, grip, x.shape[:-1])
+    x = np.broadcast_to(x, c.delta_rad.shape + (len(STATE_FIELDS),))
+    return np.ascontiguousarray(np.moveaxis(x, -1, 0)), c, car_constants(params)
+
+
+def field_last(xt: np.ndarray) -> np.ndarray:
+    """(6, ...) -> contiguous (..., 6)."""
+    return np.ascontiguousarray(np.moveaxis(xt, 0, -1))
 
 
 def derivatives_api(
     f: DerivativeFn, x: np.ndarray, u: np.ndarray, params: CarParams | None, grip
 ) -> np.ndarray:
     """Public `derivatives` of a variant: check inputs, prepare controls, evaluate f."""
-    params = F3 if params is None else params
-    x = check_state(x)
-    c = prepare_controls(u, params, grip, x.shape[:-1])
-    return f(x, c, car_constants(params))
+    xt, c, k = prepare(x, u, params, grip)
+    return field_last(f(xt, c, k))
 
 
 def step_api(
     f: DerivativeFn, x: np.ndarray, u: np.ndarray, params: CarParams | None, grip
 ) -> np.ndarray:
     """Public `step` of a variant: one control period from checked inputs."""
-    params = F3 if params is None else params
-    x = check_state(x)
-    c = prepare_controls(u, params, grip, x.shape[:-1])
-    x = np.broadcast_to(x, c.delta_rad.shape + (6,))
-    return rk4_period(f, x, c, car_constants(params))
+    xt, c, k = prepare(x, u, params, grip)
+    return field_last(rk4_period(f, xt, c, k))
 
 
 # --- the Dynamics protocol, shared by both ODE variants -----------------------------------------
@@ -373,7 +437,7 @@ class AxleForces(NamedTuple):
 
 
 class BicycleDynamics:
-    """Dynamics protocol (pia.dynamics.protocol) over an ODE variant given by `forces_fn`."""
+    """Dynamics protocol (pia.dynamics.protocol) over an ODE variant (subclass supplies forces)."""
 
     state_dim = 6
     name = "bicycle"
@@ -382,10 +446,12 @@ class BicycleDynamics:
         self.params = F3 if params is None else params
 
     # subclasses provide these two
-    def _forces(self, x: np.ndarray, c: Controls, k: CarConstants) -> AxleForces:
+    def _forces(self, xt: np.ndarray, c: Controls, k: CarConstants) -> AxleForces:
+        """Axle forces at the field-first state xt (6, ...)."""
         raise NotImplementedError
 
-    def _derivatives(self, x: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
+    def _derivatives(self, xt: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
+        """xdot (6, ...) at the field-first state xt (6, ...)."""
         raise NotImplementedError
 
     def initial_state(
@@ -409,32 +475,31 @@ class BicycleDynamics:
     def telemetry(self, state: np.ndarray, control: np.ndarray, grip: np.ndarray) -> Telemetry:
         """Telemetry at `state` under `control` (accelerations from C.1, rpm from C.5).
 
-        force_feedback = F_yf / (D_fy F_zf grip) after the friction ellipse and the low-speed
-        fade, in [-1, 1]; positive when the front tyres push the nose to the left (left turn).
+        force_feedback = w F_yf / (D_fy grip F_zf): the front lateral force after the friction
+        ellipse and the low-speed fade w, over its capacity, in [-1, 1]; positive when the
+        front tyres push the nose to the left (a left turn). Slip angles are the regularised
+        C.2 values (bicycle model: fl = fr = front, rl = rr = rear), deg.
         """
-        x = check_state(state)
-        c = prepare_controls(control, self.params, grip, x.shape[:-1])
-        k = car_constants(self.params)
-        x = np.broadcast_to(x, c.delta_rad.shape + (6,))
-        f = self._forces(x, c, k)
-        xdot = self._derivatives(x, c, k)
-        ax, ay = total_accelerations(x, xdot)
+        xt, c, k = prepare(state, control, self.params, grip)
+        f = self._forces(xt, c, k)
+        xdot = self._derivatives(xt, c, k)
+        ax, ay = total_accelerations(xt, xdot)
         g = self.params.gravity_mps2
         alpha_f = np.rad2deg(f.slip.alpha_front_rad)
         alpha_r = np.rad2deg(f.slip.alpha_rear_rad)
         slip_deg = np.stack([alpha_f, alpha_f, alpha_r, alpha_r], axis=-1)  # (N, 4)
         ffb = f.slip.dynamic_weight * f.fy_front_n / (f.fy_front_capacity_n + LOW_SPEED.eps_n)
         return Telemetry(
-            x_m=x[..., 0].copy(),
-            y_m=x[..., 1].copy(),
-            yaw_rad=x[..., 2].copy(),
-            vx_mps=x[..., 3].copy(),
-            vy_mps=x[..., 4].copy(),
-            yaw_rate_radps=x[..., 5].copy(),
+            x_m=xt[0],
+            y_m=xt[1],
+            yaw_rad=xt[2],
+            vx_mps=xt[3],
+            vy_mps=xt[4],
+            yaw_rate_radps=xt[5],
             ax_g=ax / g,
             ay_g=ay / g,
-            rpm=engine_rpm(x[..., 3], c.tau, k),
-            gear=c.gear.copy(),
+            rpm=engine_rpm(xt[3], c.rpm_per_mps, k),
+            gear=c.gear,
             slip_angle_deg=slip_deg,
             force_feedback=np.clip(ffb, -1.0, 1.0),
             steer_wheel_deg=np.rad2deg(c.delta_rad * k.steer_ratio),

@@ -15,6 +15,7 @@ import numpy as np
 
 from pia.dynamics._bicycle import (
     LOW_SPEED,
+    RPM_PER_RADPS,
     AxleForces,
     BicycleDynamics,
     CarConstants,
@@ -35,7 +36,9 @@ def engine_rpm(vx_mps: np.ndarray, gear: np.ndarray, params: CarParams | None = 
     k = car_constants(F3 if params is None else params)
     g = np.clip(np.rint(np.asarray(gear, dtype=np.float64)), 1, len(k.gear_ratios))
     tau = k.gear_ratios[g.astype(np.int64) - 1] * k.final_drive
-    return _engine_rpm(np.asarray(vx_mps, dtype=np.float64), tau, k)
+    return _engine_rpm(
+        np.asarray(vx_mps, dtype=np.float64), tau * (RPM_PER_RADPS / k.wheel_radius_m), k
+    )
 
 
 def normal_loads(vx_mps: np.ndarray, k: CarConstants) -> tuple[np.ndarray, np.ndarray]:
@@ -66,36 +69,34 @@ def friction_ellipse(
     kx = fx_n / (fx_cap_n + eps)
     ky = fy_n / (fy_cap_n + eps)
     norm2 = kx * kx + ky * ky
-    scale = np.where(norm2 > 1.0, 1.0 / np.sqrt(np.maximum(norm2, 1.0)), 1.0)
+    scale = 1.0 / np.sqrt(np.maximum(norm2, 1.0))  # 1 inside the ellipse
     return scale * fx_n, scale * fy_n
 
 
-def forces(x: np.ndarray, c: Controls, k: CarConstants) -> AxleForces:
-    """Axle forces of the full model at state x under prepared control c (C.2-C.7)."""
-    vx = x[..., 3]
-    slip = slip_angles(x, c, k)  # C.2
+def forces(xt: np.ndarray, c: Controls, k: CarConstants) -> AxleForces:
+    """Axle forces of the full model (C.2-C.7) at the field-first state xt (6, ...)."""
+    vx = xt[3]
+    slip = slip_angles(xt, c, k)  # C.2
     fz_f, fz_r = normal_loads(vx, k)  # C.3
-    peak_f = k.tire_front.D * c.grip
-    peak_r = k.tire_rear.D * c.grip
-    fy_f = fz_f * magic_formula(slip.alpha_front_rad, k.tire_front, peak_f)  # C.4
-    fy_r = fz_r * magic_formula(slip.alpha_rear_rad, k.tire_rear, peak_r)
+    fy_f = fz_f * magic_formula(slip.alpha_front_rad, k.tire_front, c.peak_front)  # C.4
+    fy_r = fz_r * magic_formula(slip.alpha_rear_rad, k.tire_rear, c.peak_rear)
     lon = longitudinal_forces(vx, c, k)  # C.5, C.6
     # C.6 pure-longitudinal capacity limits; the front is clipped symmetrically so a brake
     # opposing a (spin-only) backward motion is also limited (equal to [-cap, 0] for vx >= 0)
-    cap_xf = k.long_capacity_front * c.grip * fz_f
-    cap_xr = k.long_capacity_rear * c.grip * fz_r
-    fx_f = np.clip(lon.fx_front_n, -cap_xf, cap_xf)
-    fx_r = np.clip(lon.fx_rear_n, -cap_xr, cap_xr)
-    cap_yf = peak_f * fz_f
+    cap_xf = c.long_cap_front * fz_f
+    cap_xr = c.long_cap_rear * fz_r
+    fx_f = np.minimum(np.maximum(lon.fx_front_n, -cap_xf), cap_xf)
+    fx_r = np.minimum(np.maximum(lon.fx_rear_n, -cap_xr), cap_xr)
+    cap_yf = c.peak_front * fz_f
     fx_f, fy_f = friction_ellipse(fx_f, fy_f, cap_xf, cap_yf)  # C.7
-    fx_r, fy_r = friction_ellipse(fx_r, fy_r, cap_xr, peak_r * fz_r)
+    fx_r, fy_r = friction_ellipse(fx_r, fy_r, cap_xr, c.peak_rear * fz_r)
     return AxleForces(slip, fz_f, fz_r, lon.drag_n, fx_f, fy_f, fx_r, fy_r, cap_yf)
 
 
-def _derivatives(x: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
-    f = forces(x, c, k)
+def _derivatives(xt: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
+    f = forces(xt, c, k)
     return rigid_body(
-        x, c, k, f.drag_n, f.fx_front_n, f.fy_front_n, f.fx_rear_n, f.fy_rear_n,
+        xt, c, k, f.drag_n, f.fx_front_n, f.fy_front_n, f.fx_rear_n, f.fy_rear_n,
         f.slip.dynamic_weight,
     )  # fmt: skip
 
@@ -131,8 +132,8 @@ class OdeDynamics(BicycleDynamics):
 
     name = "ode"
 
-    def _forces(self, x: np.ndarray, c: Controls, k: CarConstants) -> AxleForces:
-        return forces(x, c, k)
+    def _forces(self, xt: np.ndarray, c: Controls, k: CarConstants) -> AxleForces:
+        return forces(xt, c, k)
 
-    def _derivatives(self, x: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
-        return _derivatives(x, c, k)
+    def _derivatives(self, xt: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
+        return _derivatives(xt, c, k)

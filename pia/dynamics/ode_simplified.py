@@ -40,34 +40,37 @@ def cornering_stiffness(tire: Pacejka) -> float:
 def linear_tire(
     alpha_rad: np.ndarray, fz_n: np.ndarray, tire: Pacejka, grip: np.ndarray
 ) -> np.ndarray:
-    """F_y = F_z grip (S_v + B C D alpha), clipped to +-D grip F_z. N."""
-    peak = tire.D * grip * fz_n
-    fy = fz_n * grip * (tire.Sv + cornering_stiffness(tire) * (alpha_rad + tire.Sh))
-    return np.clip(fy, -peak, peak)
+    """F_y = F_z grip (S_v + B C D (alpha + S_h)), clipped to +-D grip F_z. N.
+
+    grip scales the whole linear law (the slope B C D holds D) as it scales D in C.4.
+    """
+    peak = (tire.D * fz_n) * grip
+    fy = (fz_n * grip) * (tire.Sv + cornering_stiffness(tire) * (alpha_rad + tire.Sh))
+    return np.minimum(np.maximum(fy, -peak), peak)
 
 
-def forces(x: np.ndarray, c: Controls, k: CarConstants) -> AxleForces:
-    """Axle forces of the simplified model at state x under prepared control c."""
-    vx = x[..., 3]
-    slip = slip_angles(x, c, k)  # C.2
+def forces(xt: np.ndarray, c: Controls, k: CarConstants) -> AxleForces:
+    """Axle forces of the simplified model at the field-first state xt (6, ...)."""
+    vx = xt[3]
+    slip = slip_angles(xt, c, k)  # C.2
     shape = vx.shape
     fz_f = np.full(shape, k.fz_front_static_n)  # C.3 static part only (F.9: no aero loads)
     fz_r = np.full(shape, k.fz_rear_static_n)
     fy_f = linear_tire(slip.alpha_front_rad, fz_f, k.tire_front, c.grip)
     fy_r = linear_tire(slip.alpha_rear_rad, fz_r, k.tire_rear, c.grip)
     lon = longitudinal_forces(vx, c, k)  # C.5, C.6
-    cap_xf = k.long_capacity_front * c.grip * fz_f
-    cap_xr = k.long_capacity_rear * c.grip * fz_r
-    fx_f = np.clip(lon.fx_front_n, -cap_xf, cap_xf)
-    fx_r = np.clip(lon.fx_rear_n, -cap_xr, cap_xr)
-    cap_yf = k.tire_front.D * c.grip * fz_f
+    cap_xf = c.long_cap_front * fz_f
+    cap_xr = c.long_cap_rear * fz_r
+    fx_f = np.minimum(np.maximum(lon.fx_front_n, -cap_xf), cap_xf)
+    fx_r = np.minimum(np.maximum(lon.fx_rear_n, -cap_xr), cap_xr)
+    cap_yf = c.peak_front * fz_f
     return AxleForces(slip, fz_f, fz_r, lon.drag_n, fx_f, fy_f, fx_r, fy_r, cap_yf)
 
 
-def _derivatives(x: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
-    f = forces(x, c, k)
+def _derivatives(xt: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
+    f = forces(xt, c, k)
     return rigid_body(
-        x, c, k, f.drag_n, f.fx_front_n, f.fy_front_n, f.fx_rear_n, f.fy_rear_n,
+        xt, c, k, f.drag_n, f.fx_front_n, f.fy_front_n, f.fx_rear_n, f.fy_rear_n,
         f.slip.dynamic_weight,
     )  # fmt: skip
 
@@ -91,8 +94,8 @@ class SimplifiedOdeDynamics(BicycleDynamics):
 
     name = "ode_simplified"
 
-    def _forces(self, x: np.ndarray, c: Controls, k: CarConstants) -> AxleForces:
-        return forces(x, c, k)
+    def _forces(self, xt: np.ndarray, c: Controls, k: CarConstants) -> AxleForces:
+        return forces(xt, c, k)
 
-    def _derivatives(self, x: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
-        return _derivatives(x, c, k)
+    def _derivatives(self, xt: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
+        return _derivatives(xt, c, k)
