@@ -1,0 +1,141 @@
+"""The PIA-MBRL pipeline commands (Algorithm 1): build-buffer, pretrain, finetune, run,
+eval, report. All take --preset and --run-dir plus one flag per config field; rerunning a
+command on the same run directory resumes it."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from pia.pipeline import flags
+from pia.pipeline.config import RunConfig, presets
+from pia.pipeline.rundir import RunDir
+
+DEFAULT_PRESET = "default"
+
+
+def builtin_presets() -> dict[str, RunConfig]:
+    from pia.track import BUILTIN_SPLITS
+
+    train = list(BUILTIN_SPLITS["train"])
+    test = list(BUILTIN_SPLITS["test"])
+    return presets(train, test)
+
+
+def resolve(args: argparse.Namespace) -> tuple[RunDir, RunConfig]:
+    """The run directory and its config: the preset with the flags applied, or the config
+    stored in an existing run directory (then flags must agree with it)."""
+    table = builtin_presets()
+    if args.preset not in table:
+        raise SystemExit(f"unknown preset {args.preset!r}; choose one of {sorted(table)}")
+    run = RunDir(Path(args.run_dir or f"runs/{args.preset}"))
+    cfg = flags.apply(table[args.preset], flags.overrides(args))
+    _check_tracks(cfg)
+    return run, cfg
+
+
+def _check_tracks(cfg: RunConfig) -> None:
+    from pia.pipeline.buffer import track_vocab
+    from pia.track import load_track
+
+    for name in track_vocab(cfg):
+        try:
+            load_track(name)
+        except (ValueError, FileNotFoundError) as err:
+            raise SystemExit(f"bad track {name!r} in the configuration: {err}") from None
+
+
+def _print(obj) -> None:
+    print(json.dumps(obj, indent=2, default=float))
+
+
+def cmd_build_buffer(args) -> int:
+    from pia.pipeline.buffer import build_buffer
+
+    run, cfg = resolve(args)
+    run.prepare(cfg)
+    _print({"datasets": build_buffer(run, cfg)})
+    return 0
+
+
+def cmd_pretrain(args) -> int:
+    from pia.pipeline.pretrain import pretrain
+
+    run, cfg = resolve(args)
+    run.prepare(cfg)
+    _print(pretrain(run, cfg))
+    return 0
+
+
+def cmd_finetune(args) -> int:
+    from pia.pipeline.finetune import finetune
+
+    run, cfg = resolve(args)
+    run.prepare(cfg)
+    _print(finetune(run, cfg))
+    return 0
+
+
+def cmd_run(args) -> int:
+    from pia.pipeline.buffer import build_buffer
+    from pia.pipeline.finetune import finetune
+    from pia.pipeline.pretrain import pretrain
+    from pia.pipeline.report import report
+
+    run, cfg = resolve(args)
+    run.prepare(cfg)
+    print(f"PIA-MBRL run '{cfg.name}' in {run.root} (rerun the same command to resume)")
+    build_buffer(run, cfg)
+    pretrain(run, cfg)
+    finetune(run, cfg)
+    result = report(run)
+    print((run.report / "appendix_e.md").read_text())
+    print("artefacts:", *result["files"], sep="\n  ")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from pia.pipeline.evaluate import evaluate
+
+    run, cfg = resolve(args)
+    run.prepare(cfg)
+    result = evaluate(run, cfg, Path(args.checkpoint) if args.checkpoint else None)
+    _print({"checkpoint": result["checkpoint"], "metrics": result["metrics"]})
+    return 0
+
+
+def cmd_report(args) -> int:
+    from pia.pipeline.report import report
+
+    run = RunDir(Path(args.run_dir or f"runs/{args.preset}"))
+    result = report(run, plots=not args.no_plots)
+    print((run.report / "appendix_e.md").read_text())
+    print("artefacts:", *result["files"], sep="\n  ")
+    return 0
+
+
+def _common(p: argparse.ArgumentParser, with_config: bool = True) -> None:
+    p.add_argument("--preset", default=DEFAULT_PRESET, help="smoke | default | mini | paper")
+    p.add_argument("--run-dir", default=None, help="run directory (default: runs/PRESET)")
+    if with_config:
+        flags.add_flags(p.add_argument_group("configuration (override the preset)"), RunConfig)
+
+
+def register(subparsers) -> None:
+    for name, func, text in (
+        ("build-buffer", cmd_build_buffer, "stage A: generate datasets, assemble B_offline"),
+        ("pretrain", cmd_pretrain, "stage B: offline TD-MPC2 on B_offline"),
+        ("finetune", cmd_finetune, "stage C: online finetuning in the target simulator"),
+        ("run", cmd_run, "stages A-C and the report (Algorithm 1)"),
+        ("eval", cmd_eval, "evaluate a checkpoint without exploration noise"),
+    ):
+        p = subparsers.add_parser(name, help=text, description=text)
+        _common(p)
+        if name == "eval":
+            p.add_argument("--checkpoint", default=None, help="checkpoint path (default: latest)")
+        p.set_defaults(func=func)
+    p = subparsers.add_parser("report", help="Appendix E tables and plots from a run directory")
+    _common(p, with_config=False)
+    p.add_argument("--no-plots", action="store_true", help="tables only")
+    p.set_defaults(func=cmd_report)

@@ -1,0 +1,191 @@
+"""Stage C of Algorithm 1: online finetuning in the target simulator, train-after-collect.
+
+Per episode: drive with the planner (no updates while the episode runs, Section 3.4), commit
+the episode to B_online, then do `updates_per_step * episode_length` updates on batches
+mixed 50/50 from B_offline and B_online (Algorithm 1 lines 13-24), then checkpoint.
+
+Crash consistency: the episode summary (RUN/episodes/finetune-K.json) is written before the
+episode is committed to B_online, and the checkpoint records how many episodes its updates
+include. A rerun after a crash re-collects an episode that was not committed, or does the
+updates of one that was, and never counts an episode twice.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pia import checkpoint
+from pia.pipeline.buffer import SOURCES, open_offline, track_vocab
+from pia.pipeline.config import RunConfig
+from pia.pipeline.pretrain import (
+    ACT_DIM,
+    OBS_DIM,
+    rng_from_state,
+    rng_state,
+    sequence_sampler,
+)
+from pia.pipeline.rundir import RunDir, write_json_atomic
+from pia.progress import Progress
+
+SOURCE_ID = SOURCES.index("target")
+
+
+def make_env(cfg: RunConfig):
+    from pia.env.racing import RacingEnv
+
+    f = cfg.finetune
+    return RacingEnv(
+        track=f.track,
+        dynamics=f.dynamics,
+        surface=f.surface,
+        max_episode_steps=f.max_episode_steps,
+    )
+
+
+def run_episode(env, state, tcfg, track_id: int, seed: int, explore: bool, bar=None):
+    """Drive one episode with the planner. Returns (state, transitions, summary)."""
+    from pia.tdmpc2 import agent
+
+    obs, info = env.reset(seed=seed)
+    mean = agent.initial_mean(tcfg, 1, ACT_DIM)
+    first = np.ones(1, bool)
+    observations, actions, rewards = [obs], [], []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        state, out = agent.act(
+            state, tcfg, obs[None], [track_id], [SOURCE_ID], mean, first, explore=explore
+        )
+        mean, first = np.asarray(out.mean), np.zeros(1, bool)
+        action = np.asarray(out.action, np.float32)[0]
+        obs, reward, terminated, truncated, info = env.step(action)
+        observations.append(obs)
+        actions.append(action)
+        rewards.append(reward)
+        if bar is not None:
+            bar.update(1)
+    tel = env.core.state.tel
+    summary = {
+        **{k: v for k, v in info.items() if isinstance(v, int | float | str | list)},
+        "terminated": bool(terminated),
+        "truncated": bool(truncated),
+        "end_x_m": float(tel.x_m[0]) if tel is not None else math.nan,
+        "end_y_m": float(tel.y_m[0]) if tel is not None else math.nan,
+    }
+    transitions = (
+        np.asarray(observations, np.float32),
+        np.asarray(actions, np.float32),
+        np.asarray(rewards, np.float32),
+        bool(terminated),
+        bool(truncated),
+    )
+    return state, transitions, summary
+
+
+def _online_writer(run: RunDir, cfg: RunConfig, dynamics_digest: str):
+    from pia.env.observation import LAYOUT_NAME
+    from pia.store import DatasetMeta, DatasetWriter
+
+    f = cfg.finetune
+    meta = DatasetMeta(
+        obs_layout=LAYOUT_NAME,
+        obs_dim=OBS_DIM,
+        act_dim=ACT_DIM,
+        action_semantics="acgym-delta-v1",
+        track_id=f.track,
+        source_id="target",
+        surface=f.surface,
+        dynamics=f.dynamics,
+        dynamics_digest=dynamics_digest,
+        policy="tdmpc2-finetune",
+        seed=cfg.seed,
+    )
+    return DatasetWriter(run.dataset("online", f.track), meta)
+
+
+def _episode_path(run: RunDir, k: int) -> Path:
+    return run.episodes / f"finetune-{k:04d}.json"
+
+
+def finetune(run: RunDir, cfg: RunConfig) -> dict:
+    """Online episodes with train-after-collect and 50/50 batches (Algorithm 1 part C)."""
+    from pia.store import BalancedSampler, Dataset
+    from pia.tdmpc2 import agent
+
+    f = cfg.finetune
+    latest = run.checkpoints / "finetune-latest"
+    source = latest if latest.with_suffix(".json").exists() else run.checkpoints / "pretrained"
+    if not source.with_suffix(".json").exists():
+        raise FileNotFoundError(
+            f"no pretrained checkpoint in {run.checkpoints}: run `cli.py pretrain` first"
+        )
+    state, tcfg = agent.load(source)
+    meta = checkpoint.load_meta(source)
+    episodes_done = int(meta.get("episodes_done", 0))
+    rng = (
+        rng_from_state(meta["sampler_rng"])
+        if "episodes_done" in meta
+        else np.random.default_rng(cfg.seed + 2)
+    )
+    vocab = track_vocab(cfg)
+    if f.track not in vocab:
+        raise ValueError(f"finetune.track {f.track!r} is not in the experiment's tracks {vocab}")
+    track_id = vocab.index(f.track)
+    offline = sequence_sampler(open_offline(run, cfg.seed), cfg, tcfg.horizon)
+    env = make_env(cfg)
+    writer = _online_writer(run, cfg, env.core.dynamics.params_digest())
+    online_path = run.dataset("online", f.track)
+    t0 = time.perf_counter()
+    try:
+        with Progress(f.episodes, "finetune", initial=episodes_done) as bar:
+            for k in range(episodes_done, f.episodes):
+                committed = (
+                    Dataset.open(online_path).num_episodes
+                    if (online_path / "manifest.json").exists()
+                    else 0
+                )
+                if committed <= k:  # collect episode k (again, if a crash lost it)
+                    state, trans, summary = run_episode(
+                        env, state, tcfg, track_id, seed=cfg.seed * 100_003 + k, explore=True
+                    )
+                    summary = {"episode": k, **summary}
+                    write_json_atomic(_episode_path(run, k), summary)
+                    writer.add_episode(*trans)
+                    run.log({"stage": "finetune", "episode": k, **_episode_metrics(summary)})
+                n_steps = Dataset.open(online_path).episode(k)["action"].shape[0]
+                online = sequence_sampler([Dataset.open(online_path)], cfg, tcfg.horizon)
+                mixed = BalancedSampler(offline, online, fraction=1.0 - f.online_fraction)
+                info = {}
+                for _ in range(math.ceil(n_steps * f.updates_per_step)):
+                    state, info = agent.update(state, tcfg, mixed.sample(rng, tcfg.batch_size))
+                if info:
+                    run.log(
+                        {
+                            "stage": "finetune",
+                            "episode": k,
+                            **{f"train/{a}": float(b) for a, b in info.items()},
+                        }
+                    )
+                agent.save(
+                    latest, state, tcfg, {"sampler_rng": rng_state(rng), "episodes_done": k + 1}
+                )
+                summary = json.loads(_episode_path(run, k).read_text())
+                bar.update(1, reason=summary.get("reason", "?"), laps=summary.get("lap_count", 0))
+    finally:
+        writer.close()
+        env.close()
+    return {"episodes": f.episodes, "wall_s": time.perf_counter() - t0}
+
+
+def _episode_metrics(summary: dict) -> dict:
+    keys = ("reason", "lap_count", "best_lap_s", "distance_m", "episode_return", "episode_steps")
+    return {f"episode/{k}": summary[k] for k in keys if k in summary}
+
+
+def finetune_summaries(run: RunDir) -> list[dict]:
+    """The per-episode summaries of the finetuning stage, in episode order."""
+    return [json.loads(p.read_text()) for p in sorted(run.episodes.glob("finetune-*.json"))]

@@ -1,0 +1,75 @@
+"""Command-line flags generated from the frozen config dataclasses (STYLE.md #3): each field
+becomes `--section.field`, its attribute docstring becomes the flag's help text."""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import textwrap
+from functools import cache
+from typing import Any
+
+_SCALARS = {"int": int, "float": float, "str": str}
+
+
+@cache
+def field_docs(cls: type) -> dict[str, str]:
+    """Attribute docstrings (the string literal after each field) of a dataclass."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body
+    docs = {}
+    for node, nxt in zip(body, body[1:], strict=False):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)
+            and isinstance(nxt.value.value, str)
+        ):
+            docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def add_flags(parser: argparse.ArgumentParser, cls: type, prefix: str = "") -> None:
+    """Add one optional flag per (nested) field; defaults are None = 'not given'."""
+    docs = field_docs(cls)
+    for f in dataclasses.fields(cls):
+        name = f"{prefix}{f.name}"
+        sub = f.default_factory if f.default_factory is not dataclasses.MISSING else None
+        if sub is not None and dataclasses.is_dataclass(sub):
+            add_flags(parser, sub, prefix=f"{name}.")
+            continue
+        kwargs: dict[str, Any] = {"default": None, "help": docs.get(f.name, "")}
+        if f.type in _SCALARS:
+            kwargs["type"] = _SCALARS[f.type]
+        elif str(f.type).startswith("tuple[str"):
+            kwargs["nargs"] = "*"
+        else:
+            continue
+        parser.add_argument(f"--{name}", dest=f"cfg:{name}", metavar=f.name.upper(), **kwargs)
+
+
+def overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """{'buffer.episodes': 3, ...} for the flags that were given."""
+    return {
+        k.removeprefix("cfg:"): (tuple(v) if isinstance(v, list) else v)
+        for k, v in vars(args).items()
+        if k.startswith("cfg:") and v is not None
+    }
+
+
+def apply(cfg: Any, changes: dict[str, Any]) -> Any:
+    """A copy of the frozen config with dotted-path changes applied (validated again)."""
+    nested: dict[str, dict[str, Any]] = {}
+    top: dict[str, Any] = {}
+    for path, value in changes.items():
+        head, _, rest = path.partition(".")
+        if rest:
+            nested.setdefault(head, {})[rest] = value
+        else:
+            top[head] = value
+    for head, sub in nested.items():
+        top[head] = apply(getattr(cfg, head), sub)
+    return dataclasses.replace(cfg, **top)
