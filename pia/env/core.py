@@ -101,7 +101,9 @@ class RacingCore:
         self._rl_xy = np.asarray(rl.xy, dtype=np.float64)  # (M, 2)
         self._rl_len = float(rl.length_m)
         d = np.roll(self._rl_xy, -1, axis=0) - self._rl_xy
-        self._rl_heading = np.arctan2(d[:, 1], d[:, 0])  # (M,) heading of each segment
+        seg = np.arctan2(d[:, 1], d[:, 0])  # (M,) heading of segment i -> i+1
+        turn = np.angle(np.exp(1j * (seg - np.roll(seg, 1))))
+        self._rl_heading = seg - 0.5 * turn  # (M,) at the nodes: exact tangent on a circle
         ds = float(np.median(np.diff(self._rl_s)))
         self._rl_vref = reference_speed(rl.curvature_1pm, ds, mu=1.0, mu_brake=0.8, v_max_mps=60.0)
         self._low_steps = int(round(cfg.low_speed_s / self.dt_s))
@@ -136,11 +138,16 @@ class RacingCore:
             self.rngs[i] = np.random.default_rng(s)
 
     def _raceline_pose(self, rl_s_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Position (K, 2) and heading (K,) on the racing line, linear between 1 m nodes."""
         s = np.mod(rl_s_m, self._rl_len)
         x = np.interp(s, self._rl_s, self._rl_xy[:, 0], period=self._rl_len)
         y = np.interp(s, self._rl_s, self._rl_xy[:, 1], period=self._rl_len)
-        i = np.minimum(np.searchsorted(self._rl_s, s, side="right") - 1, len(self._rl_s) - 1)
-        return np.stack([x, y], axis=-1), self._rl_heading[i]
+        m = len(self._rl_s)
+        i = np.clip(np.searchsorted(self._rl_s, s, side="right") - 1, 0, m - 1)
+        s_next = np.where(i + 1 < m, self._rl_s[(i + 1) % m], self._rl_len)
+        f = (s - self._rl_s[i]) / (s_next - self._rl_s[i])
+        h0, h1 = self._rl_heading[i], self._rl_heading[(i + 1) % m]
+        return np.stack([x, y], axis=-1), h0 + f * np.angle(np.exp(1j * (h1 - h0)))
 
     def start_poses(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Start xy (K, 2), yaw (K,), speed (K,) of cars `idx` (cfg.start)."""
@@ -220,7 +227,7 @@ class RacingCore:
         st.history[idx] += 1
         prev_xy = np.stack([st.tel.x_m[idx], st.tel.y_m[idx]], axis=-1)
         t_prev = (st.steps[idx] - 1) * self.dt_s
-        su_prev = st.su_m[idx]
+        su_prev = st.su_m[idx].copy()  # idx may be a slice: a view
         r = np.zeros(self.n)
         r[idx] = self._observe(idx, first=False, control=control, grip=grip)
         # laps (progress-based, laps.py)

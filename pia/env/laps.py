@@ -63,6 +63,6 @@ def low_speed_counter(
     the episode; it resets whenever the speed is at or above the threshold (ACGym).
     """
     fast = speed_mps >= threshold_mps
-    armed = armed | fast | (steps >= grace_steps)
+    armed = armed | fast | (steps > grace_steps)
     count = np.where(fast | ~armed, 0, count + 1)
     return count, armed
