@@ -107,6 +107,15 @@ def core_on_circle(v=20.0, k=1.0 / R_M, n=1, **cfg):
     return RacingCore(CircleTrack(), ArcCar(v, k), n, EnvConfig(**cfg))
 
 
+def steps_until_done(core, max_steps):
+    """Steps taken until car 0 terminates or truncates (max_steps if it never does)."""
+    for t in range(1, max_steps + 1):
+        _, _, term, trunc = core.step(np.zeros((1, 3)))
+        if term[0] or trunc[0]:
+            return t
+    return max_steps
+
+
 def test_lap_time_on_circle_is_two_pi_r_over_v():
     v = 17.3  # a lap is not a whole number of steps: interpolation matters
     core = core_on_circle(v=v)
@@ -183,11 +192,8 @@ def test_gap_sign_is_negative_on_the_left():
 def test_crash_when_three_wheels_leave_the_circle():
     core = core_on_circle(v=25.0, k=0.0)  # straight ahead: leaves the outer border
     core.reset()
-    for t in range(200):
-        _, _, term, _ = core.step(np.zeros((1, 3)))
-        if term[0]:
-            break
-    assert term[0] and core.info(0)["reason"] == "crash"
+    t = steps_until_done(core, 200) - 1
+    assert core.info(0)["reason"] == "crash"
     st = core.state
     wheels = wheel_positions(st.tel.x_m, st.tel.y_m, st.tel.yaw_rad, F3.lf_m, F3.lr_m, 1.55)
     rad = np.hypot(*wheels[0].T)
@@ -204,10 +210,7 @@ def test_crash_when_three_wheels_leave_the_circle():
 def test_low_speed_termination_after_grace(rule, grace_s, expected_steps):
     core = core_on_circle(v=0.0, low_speed_rule=rule, low_speed_grace_s=grace_s)
     core.reset()
-    for t in range(1, 1000):
-        _, _, term, _ = core.step(np.zeros((1, 3)))
-        if term[0]:
-            break
+    t = steps_until_done(core, 1000)
     assert core.info(0)["reason"] == "low_speed"
     # armed after the grace steps; counter must exceed the duration (2 s = 50 steps)
     assert t == expected_steps
