@@ -84,7 +84,7 @@ class RunDir:
         self.root.mkdir(parents=True, exist_ok=True)
         if self.config_path.exists():
             old = json.loads(self.config_path.read_text())
-            changes = _diff(old, cfg.to_dict())
+            changes = _diff(old, json.loads(json.dumps(cfg.to_dict())))
             if changes:
                 raise ValueError(
                     f"{self.root} holds a run with another configuration ("

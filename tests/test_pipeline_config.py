@@ -1,0 +1,62 @@
+"""Pipeline configuration: presets, flags generated from the dataclasses, run-dir guards."""
+
+import argparse
+
+import pytest
+
+from pia.pipeline import flags
+from pia.pipeline.config import BufferConfig, RunConfig, presets
+from pia.pipeline.rundir import RunDir
+
+TRAIN = [f"train{i}" for i in range(15)]
+TEST = ["testA", "testB", "testC"]
+
+
+def test_presets_round_trip_through_json():
+    for name, cfg in presets(TRAIN, TEST).items():
+        assert RunConfig.from_dict(cfg.to_dict()) == cfg, name
+
+
+def test_presets_follow_the_paper_setting():
+    table = presets(TRAIN, TEST)
+    for cfg in table.values():
+        assert set(cfg.buffer.sim_tracks) <= set(TRAIN)  # simulator data on training tracks
+        assert set(cfg.buffer.ode_tracks) <= set(TEST)  # ODE data of held-out tracks
+        assert cfg.finetune.track in TEST and cfg.finetune.dynamics == "target"
+    assert table["paper"].agent.preset == "paper" and table["paper"].agent.batch_size == 1024
+    assert table["paper"].finetune.max_episode_steps == 15000
+
+
+def test_unknown_config_key_is_named():
+    blob = RunConfig().to_dict()
+    blob["buffer"]["episods"] = 3
+    with pytest.raises(ValueError, match="episods"):
+        RunConfig.from_dict(blob)
+
+
+def test_bad_values_are_refused_with_the_field_name():
+    with pytest.raises(ValueError, match="buffer.generator"):
+        BufferConfig(generator="ppo")
+    with pytest.raises(ValueError, match="ode_fraction"):
+        BufferConfig(ode_fraction=0.0)
+
+
+def test_flags_come_from_the_dataclass_fields_with_their_docstrings():
+    parser = argparse.ArgumentParser()
+    flags.add_flags(parser, RunConfig)
+    helps = {a.dest: a.help for a in parser._actions}
+    assert "Gradient updates" in helps["cfg:pretrain.steps"]
+    args = parser.parse_args(["--pretrain.steps", "7", "--buffer.ode_tracks", "x", "y"])
+    cfg = flags.apply(RunConfig(), flags.overrides(args))
+    assert cfg.pretrain.steps == 7 and cfg.buffer.ode_tracks == ("x", "y")
+    assert cfg.finetune == RunConfig().finetune
+
+
+def test_run_dir_refuses_a_different_config(tmp_path):
+    run = RunDir(tmp_path / "run")
+    cfg = presets(TRAIN, TEST)["smoke"]
+    run.prepare(cfg)
+    run.prepare(cfg)  # same config: resume
+    other = flags.apply(cfg, {"pretrain.steps": 99})
+    with pytest.raises(ValueError, match="pretrain.steps"):
+        run.prepare(other)
