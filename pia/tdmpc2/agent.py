@@ -1,0 +1,298 @@
+"""TD-MPC2 agent: explicit state, `init`, `act` (MPPI over a batch of envs), `update` (jitted).
+
+State is a NamedTuple of arrays (params, target Qs, optimiser states, RNG key, running value
+scale S, update counter), so it checkpoints to npz and jits without closures. The batch is the
+store's SequenceSampler dict (reference/interfaces.md), batch-major; it is made time-major here.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from pia import checkpoint
+from pia.tdmpc2 import losses
+from pia.tdmpc2 import world_model as wm
+from pia.tdmpc2.config import TDMPC2Config
+from pia.tdmpc2.planner import PlanOutput, plan
+
+TRACES = {"update": 0}
+"""Times `update` was traced; tests check one compilation per configuration."""
+CHECKPOINT_FORMAT = "pia.tdmpc2.state/1"
+
+
+class TDMPC2State(NamedTuple):
+    params: dict  # world model {encoder, dynamics, reward, q, pi}
+    target_q: list  # Polyak copy of params["q"] (K stacked)
+    wm_opt: optax.OptState  # Adam over encoder, dynamics, reward, q
+    pi_opt: optax.OptState  # Adam over pi
+    key: jax.Array  # (2,) uint32 PRNG key
+    scale: jax.Array  # () running P95 - P5 value scale S
+    step: jax.Array  # () int32 updates done
+
+
+def _split(params: dict) -> tuple[dict, list]:
+    return {k: v for k, v in params.items() if k != "pi"}, params["pi"]
+
+
+def _optimisers(cfg: TDMPC2Config) -> tuple[optax.GradientTransformation, ...]:
+    """World model: global clip 20 then Adam with the encoder's own lr; policy: clip, Adam eps
+    1e-5 ([T] `__init__`)."""
+    labels = {
+        "encoder": "encoder",
+        "dynamics": "rest",
+        "reward": "rest",
+        "q": "rest",
+    }
+    wm_tx = optax.chain(
+        optax.clip_by_global_norm(cfg.grad_clip_norm),
+        optax.multi_transform(
+            {"encoder": optax.adam(cfg.enc_lr), "rest": optax.adam(cfg.lr)},
+            lambda tree: {
+                k: jax.tree_util.tree_map(lambda _, k=k: labels[k], v) for k, v in tree.items()
+            },
+        ),
+    )
+    pi_tx = optax.chain(optax.clip_by_global_norm(cfg.grad_clip_norm), optax.adam(cfg.lr, eps=1e-5))
+    return wm_tx, pi_tx
+
+
+def init(key: jax.Array, cfg: TDMPC2Config, obs_dim: int, act_dim: int) -> TDMPC2State:
+    """Fresh agent state; `key` is a raw (2,) uint32 key (jax.random.PRNGKey(seed))."""
+    k_params, k_state = jax.random.split(key)
+    params = wm.init(k_params, cfg, obs_dim, act_dim)
+    wm_params, pi_params = _split(params)
+    wm_tx, pi_tx = _optimisers(cfg)
+    return TDMPC2State(
+        params=params,
+        target_q=jax.tree_util.tree_map(jnp.copy, params["q"]),
+        wm_opt=wm_tx.init(wm_params),
+        pi_opt=pi_tx.init(pi_params),
+        key=k_state,
+        scale=jnp.float32(1.0),
+        step=jnp.int32(0),
+    )
+
+
+def dims(state: TDMPC2State, cfg: TDMPC2Config) -> tuple[int, int]:
+    """(obs_dim, act_dim) read off the parameter shapes."""
+    obs_dim = state.params["encoder"][0]["w"].shape[0] - cfg.task_dim
+    act_dim = state.params["pi"][-1]["w"].shape[1] // 2
+    return obs_dim, act_dim
+
+
+def _update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2State, dict]:
+    TRACES["update"] += 1
+    obs = jnp.swapaxes(batch["obs"], 0, 1)  # (H+1, B, D)
+    action = jnp.swapaxes(batch["action"], 0, 1)  # (H, B, A)
+    reward = jnp.swapaxes(batch["reward"], 0, 1)  # (H, B)
+    terminated = jnp.swapaxes(batch["terminated"], 0, 1)  # (H, B)
+    task = wm.task_vector(cfg, batch["track_id"], batch["source_id"])  # (B, T)
+    key, k_next, k_pair, k_drop, k_pi, k_pi_drop, k_pi_pair = jax.random.split(state.key, 7)
+    params = state.params
+    vmin, vmax = cfg.vmin, cfg.vmax
+
+    # 1. TD targets (no gradient): online encoder, target Qs without dropout, min of 2 random.
+    next_z = jax.lax.stop_gradient(wm.encode(params, cfg, obs[1:], task))  # (H, B, L)
+    next_a, _ = wm.pi(params, cfg, next_z, task, k_next)
+    target_q = wm.Q_values(wm.Q(state.target_q, cfg, next_z, next_a, task), cfg)  # (K, H, B)
+    next_q = jnp.min(target_q[wm.pick_two(k_pair, cfg.num_q)], axis=0)
+    td = jax.lax.stop_gradient(losses.td_target(reward, terminated, next_q, cfg.discount))
+
+    # 2-3. Latent rollout through the whole horizon and the world-model losses.
+    def wm_loss(wm_params):
+        p = {**wm_params, "pi": params["pi"]}
+        z0 = wm.encode(p, cfg, obs[0], task)  # (B, L)
+
+        def roll(z, a):
+            z = wm.next(p, cfg, z, a, task)
+            return z, z
+
+        _, zs = jax.lax.scan(roll, z0, action)  # (H, B, L) = z_1..z_H
+        z_in = jnp.concatenate([z0[None], zs[:-1]], axis=0)  # (H, B, L) = z_0..z_{H-1}
+        cons = losses.consistency_loss(zs, next_z, cfg.rho)
+        rew = losses.reward_loss(wm.reward(p, cfg, z_in, action, task), reward, cfg.rho, vmin, vmax)
+        q_logits = wm.Q(p["q"], cfg, z_in, action, task, key=k_drop)  # (K, H, B, bins)
+        val = losses.value_loss(q_logits, td, cfg.rho, vmin, vmax)
+        total = cfg.consistency_coef * cons + cfg.reward_coef * rew + cfg.value_coef * val
+        latents = jnp.concatenate([z0[None], zs], axis=0)  # (H+1, B, L)
+        return total, (cons, rew, val, latents)
+
+    wm_params, pi_params = _split(params)
+    wm_tx, pi_tx = _optimisers(cfg)
+    (wm_total, (cons, rew, val, latents)), wm_grads = jax.value_and_grad(wm_loss, has_aux=True)(
+        wm_params
+    )
+    updates, wm_opt = wm_tx.update(wm_grads, state.wm_opt, wm_params)
+    wm_params = optax.apply_updates(wm_params, updates)
+
+    # 5. Policy prior on stopped latents, against the *updated* Qs (dropout on, as [T]).
+    latents = jax.lax.stop_gradient(latents)
+    q_params = jax.lax.stop_gradient(wm_params["q"])
+    pair = wm.pick_two(k_pi_pair, cfg.num_q)
+
+    def pi_loss(pi_p):
+        p = {**wm_params, "pi": pi_p}
+        a, info = wm.pi(p, cfg, latents, task, k_pi)
+        qs = wm.Q_values(wm.Q(q_params, cfg, latents, a, task, key=k_pi_drop), cfg)
+        q = jnp.mean(qs[pair], axis=0)  # (H+1, B)
+        scale = losses.update_scale(state.scale, jax.lax.stop_gradient(q[0]), cfg.scale_tau)
+        scale = jax.lax.stop_gradient(scale)
+        loss = losses.policy_loss(q, info.scaled_entropy, scale, cfg.entropy_coef, cfg.rho)
+        return loss, (scale, jnp.mean(info.scaled_entropy), jnp.mean(q))
+
+    (pi_total, (scale, entropy, q_mean)), pi_grads = jax.value_and_grad(pi_loss, has_aux=True)(
+        pi_params
+    )
+    updates, pi_opt = pi_tx.update(pi_grads, state.pi_opt, pi_params)
+    pi_params = optax.apply_updates(pi_params, updates)
+
+    # 6. Polyak update of the target Qs.
+    target = jax.tree_util.tree_map(
+        lambda t, o: t + cfg.tau * (o - t), state.target_q, wm_params["q"]
+    )
+    new_state = TDMPC2State(
+        params={**wm_params, "pi": pi_params},
+        target_q=target,
+        wm_opt=wm_opt,
+        pi_opt=pi_opt,
+        key=key,
+        scale=scale,
+        step=state.step + 1,
+    )
+    metrics = {
+        "train/consistency_loss": cons,
+        "train/reward_loss": rew,
+        "train/value_loss": val,
+        "train/wm_loss": wm_total,
+        "train/pi_loss": pi_total,
+        "train/pi_scaled_entropy": entropy,
+        "train/pi_q_mean": q_mean,
+        "train/value_scale": scale,
+        "train/td_target_mean": jnp.mean(td),
+        "train/wm_grad_norm": optax.global_norm(wm_grads),
+        "train/pi_grad_norm": optax.global_norm(pi_grads),
+    }
+    return new_state, metrics
+
+
+update_jit = jax.jit(_update, static_argnames="cfg", donate_argnames="state")
+
+
+def _ids(name: str, ids, size: int, n: int) -> np.ndarray:
+    ids = np.asarray(ids)
+    if ids.shape != (n,) or not np.issubdtype(ids.dtype, np.integer):
+        raise ValueError(
+            f"{name} must be an integer array of shape ({n},), got {ids.dtype}{ids.shape}"
+        )
+    if ids.size and (ids.min() < 0 or ids.max() >= size):
+        raise ValueError(f"{name} out of range [0, {size}): min {ids.min()}, max {ids.max()}")
+    return ids.astype(np.int32)
+
+
+def _finite(name: str, x, shape: tuple[int, ...]) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float32)
+    if x.shape != shape:
+        raise ValueError(f"{name} has shape {x.shape}, expected {shape}")
+    bad = ~np.isfinite(x)
+    if bad.any():
+        first = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(f"{name} has {int(bad.sum())} non-finite values (first at {first})")
+    return x
+
+
+def check_batch(batch: dict, cfg: TDMPC2Config, obs_dim: int, act_dim: int) -> dict:
+    """Validate a SequenceSampler batch and cast it: clear errors instead of silent garbage."""
+    required = ("obs", "action", "reward", "terminated", "track_id", "source_id")
+    missing = [k for k in required if k not in batch]
+    if missing:
+        raise ValueError(f"batch is missing {missing}")
+    B = np.shape(batch["obs"])[0] if np.ndim(batch["obs"]) == 3 else -1
+    H = cfg.horizon
+    return {
+        "obs": _finite("obs", batch["obs"], (B, H + 1, obs_dim)),
+        "action": np.clip(_finite("action", batch["action"], (B, H, act_dim)), -1.0, 1.0),
+        "reward": _finite("reward", batch["reward"], (B, H)),
+        "terminated": _finite("terminated", batch["terminated"], (B, H)),
+        "track_id": _ids("track_id", batch["track_id"], cfg.num_tracks, B),
+        "source_id": _ids("source_id", batch["source_id"], cfg.num_sources, B),
+    }
+
+
+def update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2State, dict]:
+    """One gradient step on a batch-major sequence batch: obs (B, H+1, D), action (B, H, A) in
+    [-1, 1], reward (B, H), terminated (B, H), track_id (B,), source_id (B,).
+
+    The input state is donated (its buffers are reused): keep only the returned one.
+    """
+    obs_dim, act_dim = dims(state, cfg)
+    return update_jit(state, cfg, check_batch(batch, cfg, obs_dim, act_dim))
+
+
+def initial_mean(cfg: TDMPC2Config, num_envs: int, act_dim: int) -> np.ndarray:
+    """(E, H, A) zeros: the warm start before the first plan."""
+    return np.zeros((num_envs, cfg.horizon, act_dim), np.float32)
+
+
+def act(
+    state: TDMPC2State,
+    cfg: TDMPC2Config,
+    obs,
+    track_id,
+    source_id,
+    prev_mean,
+    is_first,
+    explore: bool = True,
+) -> tuple[TDMPC2State, PlanOutput]:
+    """Plan for E environments at once; returns the state with its key advanced.
+
+    Args:
+        obs: (E, D); track_id, source_id: (E,) ints; prev_mean: (E, H, A) the `mean` of the last
+        call (or `initial_mean`); is_first: (E,) bool, True at each env's episode start (resets
+        its warm start); explore: add sigma_0 noise (training) or not (evaluation).
+    Returns:
+        (state, PlanOutput(action (E, A) in [-1, 1], mean, std, value)).
+    """
+    obs_dim, act_dim = dims(state, cfg)
+    obs = np.asarray(obs, np.float32)
+    E = obs.shape[0] if obs.ndim == 2 else -1
+    obs = _finite("obs", obs, (E, obs_dim))
+    task = wm.task_vector(
+        cfg,
+        _ids("track_id", track_id, cfg.num_tracks, E),
+        _ids("source_id", source_id, cfg.num_sources, E),
+    )
+    prev_mean = _finite("prev_mean", prev_mean, (E, cfg.horizon, act_dim))
+    is_first = np.asarray(is_first, bool).reshape(E)
+    key, k_plan = jax.random.split(state.key)
+    out = plan(state.params, cfg, obs, task, prev_mean, is_first, jnp.float32(explore), k_plan)
+    return state._replace(key=key), out
+
+
+def save(path: str | Path, state: TDMPC2State, cfg: TDMPC2Config, extra: dict | None = None):
+    """Checkpoint config, dims, params, optimiser states, RNG key and running scale."""
+    obs_dim, act_dim = dims(state, cfg)
+    meta = {
+        "format": CHECKPOINT_FORMAT,
+        "config": cfg.to_dict(),
+        "obs_dim": obs_dim,
+        "act_dim": act_dim,
+        "step": int(state.step),
+        **(extra or {}),
+    }
+    checkpoint.save(path, state, meta)
+
+
+def load(path: str | Path) -> tuple[TDMPC2State, TDMPC2Config]:
+    """Inverse of `save`; resuming from it continues bit-identically."""
+    meta = checkpoint.load_meta(path)
+    if meta.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: format {meta.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
+    cfg = TDMPC2Config.from_dict(meta["config"])
+    template = init(jax.random.PRNGKey(0), cfg, int(meta["obs_dim"]), int(meta["act_dim"]))
+    return checkpoint.load(path, template), cfg

@@ -1,0 +1,186 @@
+"""TD-MPC2 configuration: Table 18 of the paper as a frozen dataclass, plus named presets.
+
+Where Table 18 and the official code [T] disagree, Table 18 wins (reference/tdmpc2.md lists
+every difference). Derived sizes are properties and never written back.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Literal
+
+UNCERTAINTY_FORMS = ("tdmpc2", "fowm", "none")
+TASK_CONDITIONING = ("all", "none")
+
+
+@dataclass(frozen=True)
+class TDMPC2Config:
+    """Hyperparameters of the world model, the MPPI planner and the update (Table 18)."""
+
+    # --- architecture (Table 18, "Architecture (5M)") ---
+    enc_dim: int = 256
+    """Hidden width of the encoder MLP."""
+    mlp_dim: int = 512
+    """Hidden width of the dynamics, reward, Q and policy MLPs."""
+    latent_dim: int = 512
+    """Size of the latent state z; a multiple of `simnorm_dim`."""
+    num_enc_layers: int = 2
+    """Encoder depth: num_enc_layers - 1 hidden layers of enc_dim, then the latent layer."""
+    num_q: int = 5
+    """Number of Q-functions in the ensemble."""
+    dropout: float = 0.01
+    """Dropout rate of the first hidden layer of each Q-function (training only)."""
+    simnorm_dim: int = 8
+    """SimNorm group size V: the latent is a concatenation of latent_dim / V simplices."""
+    num_bins: int = 101
+    """Bins of the two-hot discrete regression of reward and value."""
+    vmin: float = -10.0
+    """Lowest bin centre, in symlog units."""
+    vmax: float = 10.0
+    """Highest bin centre, in symlog units."""
+    log_std_min: float = -10.0
+    """Lower bound of the policy prior's log standard deviation."""
+    log_std_max: float = 2.0
+    """Upper bound of the policy prior's log standard deviation."""
+
+    # --- planning (Table 18, "Planning") ---
+    horizon: int = 3
+    """Planning horizon H, also the training sequence length (H + 1 observations)."""
+    iterations: int = 6
+    """MPPI iterations per plan call."""
+    num_samples: int = 512
+    """Population size N (policy trajectories included)."""
+    num_pi_trajs: int = 24
+    """Trajectories of the N drawn from the policy prior (fixed across iterations)."""
+    num_elites: int = 64
+    """Elites that refit the sampling distribution."""
+    min_std: float = 0.05
+    """Lower clamp of the sampling std (action units, actions in [-1, 1])."""
+    max_std: float = 2.0
+    """Upper clamp and initial value of the sampling std."""
+    temperature: float = 0.5
+    """MPPI temperature: elite weights are softmax(temperature * value)."""
+    uncertainty: Literal["tdmpc2", "fowm", "none"] = "tdmpc2"
+    """Planning penalty (Section 3.4): 'tdmpc2' = coef * |mean Q| * std_k Q at each predicted
+    latent (once per latent), 'fowm' = coef * std_k Q at every (z_t, a_t), 'none'."""
+    uncertainty_coef: float = 0.005
+    """Coefficient of the planning uncertainty penalty (Table 18)."""
+
+    # --- optimisation (Table 18, "Optimization") ---
+    batch_size: int = 1024
+    """Sequences per update."""
+    lr: float = 3e-4
+    """Adam learning rate of the world model and the policy prior."""
+    enc_lr: float = 3e-4
+    """Adam learning rate of the encoder (Table 18; [T] uses 0.3 * lr)."""
+    grad_clip_norm: float = 20.0
+    """Global gradient-norm clip, applied separately to world model and policy."""
+    consistency_coef: float = 10.0
+    """Weight of the latent consistency (joint-embedding) loss (Table 18; [T] uses 20)."""
+    reward_coef: float = 0.1
+    """Weight of the reward cross-entropy."""
+    value_coef: float = 0.1
+    """Weight of the Q cross-entropy."""
+    rho: float = 0.5
+    """Temporal weight lambda: step t of a sequence is weighted rho ** t."""
+    entropy_coef: float = 3e-4
+    """Policy prior entropy coefficient (Table 18; [T] uses 1e-4)."""
+    tau: float = 0.01
+    """Polyak rate of the target Q-functions."""
+    scale_tau: float = 0.01
+    """Rate of the running (P5, P95) value-scale estimate S used in the policy loss."""
+    discount: float = 0.992
+    """Fixed discount gamma (Table 18; [T] derives it from the episode length)."""
+
+    # --- task conditioning (Section 3.4) ---
+    task_conditioning: Literal["all", "none"] = "all"
+    """'all': one-hot track id + one-hot source id appended to every component input."""
+    num_tracks: int = 1
+    """One-hot slots for track ids (every track of an experiment, train and test)."""
+    num_sources: int = 2
+    """One-hot slots for data source ids (0 = ODE, 1 = target simulator)."""
+
+    def __post_init__(self) -> None:
+        if self.uncertainty not in UNCERTAINTY_FORMS:
+            raise ValueError(f"uncertainty={self.uncertainty!r}; choose from {UNCERTAINTY_FORMS}")
+        if self.task_conditioning not in TASK_CONDITIONING:
+            raise ValueError(
+                f"task_conditioning={self.task_conditioning!r}; choose from {TASK_CONDITIONING}"
+            )
+        if self.latent_dim % self.simnorm_dim:
+            raise ValueError(
+                f"latent_dim={self.latent_dim} is not a multiple of simnorm_dim={self.simnorm_dim}"
+            )
+        if not 0 < self.num_elites <= self.num_samples:
+            raise ValueError(f"num_elites={self.num_elites} must be in 1..{self.num_samples}")
+        if not 0 <= self.num_pi_trajs < self.num_samples:
+            raise ValueError(f"num_pi_trajs={self.num_pi_trajs} must be < {self.num_samples}")
+        if self.num_q < 2:
+            raise ValueError("num_q must be >= 2 (two random Qs are drawn for targets)")
+        if self.num_enc_layers < 1 or self.horizon < 1 or self.iterations < 1:
+            raise ValueError("num_enc_layers, horizon and iterations must be >= 1")
+        if min(self.num_tracks, self.num_sources) < 1:
+            raise ValueError("num_tracks and num_sources must be >= 1")
+        if not (0.0 < self.discount < 1.0 and self.min_std <= self.max_std):
+            raise ValueError("need 0 < discount < 1 and min_std <= max_std")
+
+    @property
+    def task_dim(self) -> int:
+        """Width of the conditioning vector appended to every component input."""
+        return self.num_tracks + self.num_sources if self.task_conditioning == "all" else 0
+
+    @property
+    def num_policy_samples(self) -> int:
+        """Trajectories drawn from the Gaussian (the rest of the population)."""
+        return self.num_samples - self.num_pi_trajs
+
+    def replace(self, **changes) -> TDMPC2Config:
+        """A copy with `changes` applied (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TDMPC2Config:
+        """Rebuild from `to_dict` output; unknown keys are an error (schema mismatch)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"unknown TDMPC2Config fields {unknown}")
+        return cls(**d)
+
+
+def paper() -> TDMPC2Config:
+    """The paper's 5M-parameter model (Table 18)."""
+    return TDMPC2Config()
+
+
+def small() -> TDMPC2Config:
+    """About 1M parameters: half the widths, for CPU experiments."""
+    return TDMPC2Config(enc_dim=128, mlp_dim=256, latent_dim=128)
+
+
+def tiny() -> TDMPC2Config:
+    """A few thousand parameters and a small population, for tests (seconds to compile)."""
+    return TDMPC2Config(
+        enc_dim=16,
+        mlp_dim=32,
+        latent_dim=16,
+        num_samples=32,
+        num_pi_trajs=4,
+        num_elites=8,
+        iterations=2,
+        batch_size=8,
+    )
+
+
+PRESETS = {"paper": paper, "small": small, "tiny": tiny}
+
+
+def preset(name: str, **changes) -> TDMPC2Config:
+    """A named preset, optionally with fields changed."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose from {sorted(PRESETS)}")
+    return PRESETS[name]().replace(**changes)

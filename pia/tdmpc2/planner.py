@@ -1,0 +1,185 @@
+"""MPPI planning in latent space with an uncertainty penalty ([T] `_plan`, Section 3.4).
+
+`mppi` is the generic loop over a value function (tested on a toy model); `plan` is the jitted
+entry point over a batch of E environments, each with its own warm start, passed in and
+returned as arrays so that one compilation serves every step. Shapes: H horizon, N population,
+A action, L latent, K Qs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from pia.tdmpc2 import world_model as wm
+from pia.tdmpc2.config import TDMPC2Config
+from pia.tdmpc2.math import two_hot_inv
+
+TRACES = {"plan": 0}
+"""Times `plan` was traced (incremented at trace time only); tests check it stays at one."""
+
+
+class PlanOutput(NamedTuple):
+    action: jax.Array  # (E, A) in [-1, 1]
+    mean: jax.Array  # (E, H, A) final MPPI mean: pass back as `prev_mean` next step
+    std: jax.Array  # (E, H, A) final MPPI std
+    value: jax.Array  # (E,) weighted mean value of the final elites
+
+
+def warm_start(prev_mean: jax.Array, is_first: jax.Array) -> jax.Array:
+    """(H, A) initial mean: previous mean shifted one step and 0 appended; 0 at episode start."""
+    shifted = jnp.concatenate([prev_mean[1:], jnp.zeros_like(prev_mean[:1])], axis=0)
+    return jnp.where(is_first, 0.0, shifted)
+
+
+def mppi(
+    key: jax.Array,
+    value_fn: Callable[[jax.Array, jax.Array], jax.Array],
+    pi_actions: jax.Array,
+    init_mean: jax.Array,
+    cfg: TDMPC2Config,
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """Iterate MPPI and draw the action ([T] _plan, steps 2-4 of reference/tdmpc2.md).
+
+    Args:
+        value_fn: (actions (H, N, A), key) -> (N,) trajectory values.
+        pi_actions: (H, Np, A) policy-prior trajectories, fixed across iterations.
+        init_mean: (H, A) warm-started mean; the std always starts at max_std.
+    Returns:
+        first action of a Gumbel-max drawn elite (A,), final mean (H, A), std (H, A), value ().
+    """
+    H, A = init_mean.shape
+    n_gauss = cfg.num_samples - pi_actions.shape[1]
+    k_noise, k_values, k_pick = jax.random.split(key, 3)
+    noise = jax.random.normal(k_noise, (cfg.iterations, H, n_gauss, A))
+    value_keys = jax.random.split(k_values, cfg.iterations)
+
+    def iteration(carry, inputs):
+        mean, std, _, _ = carry
+        eps, k = inputs
+        sampled = jnp.clip(mean[:, None] + std[:, None] * eps, -1.0, 1.0)  # (H, N - Np, A)
+        actions = jnp.concatenate([pi_actions, sampled], axis=1)  # (H, N, A)
+        values = jnp.nan_to_num(value_fn(actions, k), nan=0.0)  # (N,)
+        elite_values, idx = jax.lax.top_k(values, cfg.num_elites)  # (E_l,)
+        elites = actions[:, idx]  # (H, E_l, A)
+        score = jnp.exp(cfg.temperature * (elite_values - elite_values.max()))
+        w = score / score.sum()  # (E_l,)
+        denom = w.sum() + 1e-9
+        mean = jnp.einsum("e,hea->ha", w, elites) / denom
+        var = jnp.einsum("e,hea->ha", w, (elites - mean[:, None]) ** 2) / denom
+        std = jnp.clip(jnp.sqrt(var), cfg.min_std, cfg.max_std)
+        return (mean, std, elites, w), jnp.sum(w * elite_values)
+
+    init = (
+        init_mean,
+        jnp.full_like(init_mean, cfg.max_std),
+        jnp.zeros((H, cfg.num_elites, A), init_mean.dtype),
+        jnp.zeros((cfg.num_elites,), init_mean.dtype),
+    )
+    (mean, std, elites, w), values = jax.lax.scan(iteration, init, (noise, value_keys))
+    pick = jnp.argmax(jnp.log(w) + jax.random.gumbel(k_pick, w.shape))  # Gumbel-max ~ Cat(w)
+    return elites[0, pick], mean, std, values[-1]
+
+
+def estimate_value(
+    params: dict,
+    cfg: TDMPC2Config,
+    z: jax.Array,
+    actions: jax.Array,
+    task: jax.Array,
+    key: jax.Array,
+) -> jax.Array:
+    """(N,) penalised value of action sequences (H, N, A) from latents z (N, L).
+
+    V = sum_t gamma^t [R(z_t, a_t) - pen_t] + gamma^H [mean of 2 random Q(z_H, pi(z_H)) - pen_H]
+    with pen from cfg.uncertainty (reference/tdmpc2.md, "Uncertainty penalty"):
+    - 'tdmpc2': c |mean_kn Q| std_k Q(z_{t+1}, pi(z_{t+1})) for z_1..z_H, each once, the
+      penalty of z_{t+1} discounted like the reward at t; the Qs at z_H are reused for V.
+    - 'fowm': c std_k Q(z_t, a_t) at every candidate step and at (z_H, pi(z_H)).
+    No dropout at planning time; std is the unbiased (ddof=1) ensemble std, as torch's.
+    """
+    H = actions.shape[0]
+    k_pair, k_pi = jax.random.split(key)
+    pair = wm.pick_two(k_pair, cfg.num_q)
+    pi_keys = jax.random.split(k_pi, H + 1)
+    c = cfg.uncertainty_coef
+
+    def q_all(z_, a_):  # (K, N)
+        return two_hot_inv(wm.Q(params["q"], cfg, z_, a_, task), cfg.vmin, cfg.vmax)
+
+    def step(carry, inputs):
+        z_t, ret, disc = carry
+        a_t, k_t = inputs
+        r_t = two_hot_inv(wm.reward(params, cfg, z_t, a_t, task), cfg.vmin, cfg.vmax)  # (N,)
+        pen_t = jnp.zeros_like(r_t)
+        if cfg.uncertainty == "fowm":
+            pen_t = c * jnp.std(q_all(z_t, a_t), axis=0, ddof=1)
+        z_next = wm.next(params, cfg, z_t, a_t, task)
+        qs = jnp.zeros((cfg.num_q, z.shape[0]), z.dtype)
+        if cfg.uncertainty == "tdmpc2":
+            a_pi, _ = wm.pi(params, cfg, z_next, task, k_t)
+            qs = q_all(z_next, a_pi)
+            pen_t = c * jnp.abs(jnp.mean(qs)) * jnp.std(qs, axis=0, ddof=1)
+        ret = ret + disc * (r_t - pen_t)
+        return (z_next, ret, disc * cfg.discount), qs
+
+    zeros = jnp.zeros((z.shape[0],), z.dtype)
+    (z_H, ret, disc), qs_steps = jax.lax.scan(
+        step, (z, zeros, jnp.float32(1.0)), (actions, pi_keys[:H])
+    )
+    if cfg.uncertainty == "tdmpc2":
+        q_H = qs_steps[-1]  # (K, N) already at (z_H, pi(z_H)), penalised in the scan
+        pen_H = zeros
+    else:
+        a_pi, _ = wm.pi(params, cfg, z_H, task, pi_keys[H])
+        q_H = q_all(z_H, a_pi)
+        pen_H = c * jnp.std(q_H, axis=0, ddof=1) if cfg.uncertainty == "fowm" else zeros
+    return ret + disc * (jnp.mean(q_H[pair], axis=0) - pen_H)
+
+
+def plan_one(
+    params: dict,
+    cfg: TDMPC2Config,
+    obs: jax.Array,
+    task: jax.Array,
+    prev_mean: jax.Array,
+    is_first: jax.Array,
+    explore: jax.Array,
+    key: jax.Array,
+) -> PlanOutput:
+    """Plan for one environment: obs (D,), task (T,), prev_mean (H, A), scalars otherwise."""
+    k_pi, k_mppi, k_explore = jax.random.split(key, 3)
+    z = wm.encode(params, cfg, obs, task)  # (L,)
+
+    def pi_step(z_t, k):
+        a, _ = wm.pi(params, cfg, z_t, task, k)
+        return wm.next(params, cfg, z_t, a, task), a
+
+    z_pi = jnp.broadcast_to(z, (cfg.num_pi_trajs, z.shape[-1]))
+    _, pi_actions = jax.lax.scan(pi_step, z_pi, jax.random.split(k_pi, cfg.horizon))  # (H,Np,A)
+    z_all = jnp.broadcast_to(z, (cfg.num_samples, z.shape[-1]))  # (N, L)
+
+    def value_fn(actions, k):
+        return estimate_value(params, cfg, z_all, actions, task, k)
+
+    action, mean, std, value = mppi(
+        k_mppi, value_fn, pi_actions, warm_start(prev_mean, is_first), cfg
+    )
+    action = action + explore * std[0] * jax.random.normal(k_explore, action.shape)
+    return PlanOutput(jnp.clip(action, -1.0, 1.0), mean, std, value)
+
+
+def _plan(params, cfg, obs, task, prev_mean, is_first, explore, key) -> PlanOutput:
+    TRACES["plan"] += 1
+    keys = jax.random.split(key, obs.shape[0])
+    return jax.vmap(plan_one, in_axes=(None, None, 0, 0, 0, 0, None, 0))(
+        params, cfg, obs, task, prev_mean, is_first, explore, keys
+    )
+
+
+plan = jax.jit(_plan, static_argnames="cfg")
+"""plan(params, cfg, obs (E, D), task (E, T), prev_mean (E, H, A), is_first (E,) bool,
+explore () float32 (1 adds sigma_0 noise, 0 for evaluation), key) -> PlanOutput."""
