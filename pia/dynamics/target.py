@@ -1,0 +1,255 @@
+"""The target simulator behind the Dynamics protocol (registry name "target").
+
+It stands in for Assetto Corsa (issue 5): a four-wheel model that differs from the Appendix C
+ODE the way a racing simulator does (target_model.py has the equations, reference/target.md
+maps them to their sources). Two backends run the same equations:
+
+- "numpy": the float64 reference (golden files, tests);
+- "jax": `step` jitted with `lax.fori_loop` over the substeps, in float64 (scoped
+  `jax.enable_x64`, nothing global changes); tested equal to NumPy (tests/test_target_jax.py).
+  It is what makes a single car run hundreds of times faster than real time.
+
+Telemetry may carry Gaussian sensor noise (noise_std scales the per-channel standard
+deviations of TargetParams; drawn from a generator seeded by `seed`) and a one-step
+observation latency (latency=1: telemetry reports the state before the last step, as ACGym's
+asynchronous observations).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pia.dynamics.protocol import CONTROL_FIELDS, Telemetry
+from pia.dynamics.target_model import (
+    IDX,
+    OBS_FIELDS,
+    OBS_START,
+    STATE_DIM,
+    STATE_FIELDS,
+    CarState,
+    Command,
+    constants,
+    pack,
+    snapshot,
+    step_state,
+    unpack,
+)
+from pia.dynamics.target_params import TARGET, TargetParams
+from pia.dynamics.target_powertrain import RPM_PER_RADPS
+from pia.params import F3, CarParams
+
+GRIP_RANGE = (0.0, 2.0)
+"""Accepted grip multipliers (exclusive low, inclusive high), as the ODE."""
+
+START_GEAR_RPM = 6500.0
+"""initial_state engages the lowest gear whose engine speed is below this (as the env)."""
+
+BACKENDS = ("numpy", "jax")
+
+
+def _check_finite(name: str, a: np.ndarray, fields: tuple[str, ...] | None = None) -> None:
+    if np.isfinite(a).all():
+        return
+    if fields is None:
+        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
+        raise ValueError(f"{name} is NaN/inf at index {bad}")
+    for i, field in enumerate(fields):
+        col = a[:, i]
+        if not np.isfinite(col).all():
+            row = int(np.argwhere(~np.isfinite(col))[0, 0])
+            raise ValueError(f"{name} field {field!r} is NaN/inf at batch index {row}")
+
+
+class TargetDynamics:
+    """Dynamics protocol (pia.dynamics.protocol) of the high-fidelity target simulator.
+
+    Args:
+        params: the car (Tables 3-5); None means pia.params.F3.
+        noise_std: sensor-noise multiplier, >= 0 (0: exact telemetry).
+        latency: observation latency in control steps, 0 or 1.
+        seed: seed of the sensor-noise generator.
+        target_params: the extra parameters; None means target_params.TARGET.
+        backend: "numpy" (reference) or "jax" (jitted, same equations).
+    """
+
+    name = "target"
+    state_dim = STATE_DIM
+
+    def __init__(
+        self,
+        params: CarParams | None = None,
+        noise_std: float = 0.0,
+        latency: int = 0,
+        seed: int = 0,
+        target_params: TargetParams | None = None,
+        backend: str = "numpy",
+    ) -> None:
+        if not (np.isfinite(noise_std) and noise_std >= 0.0):
+            raise ValueError(f"noise_std must be finite and >= 0, got {noise_std}")
+        if latency not in (0, 1):
+            raise ValueError(f"latency must be 0 or 1 control steps, got {latency}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        self.params = F3 if params is None else params
+        self.target_params = TARGET if target_params is None else target_params
+        self.noise_std = float(noise_std)
+        self.latency = int(latency)
+        self.seed = int(seed)
+        self.backend = backend
+        self._k = constants(self.params, self.target_params)
+        self._rng = np.random.default_rng(seed)
+        self._jit_step = None
+
+    # --- protocol ---------------------------------------------------------------------------
+    def initial_state(
+        self, x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray, speed_mps: np.ndarray
+    ) -> np.ndarray:
+        """(N, STATE_DIM) cars at the given poses rolling straight at `speed_mps`: wheels at
+        free-rolling speed, no slip, lowest gear below START_GEAR_RPM engaged, at rest
+        suspension (no load transfer), steering centred."""
+        cols = np.broadcast_arrays(
+            *(
+                np.atleast_1d(np.asarray(a, dtype=np.float64))
+                for a in (x_m, y_m, yaw_rad, speed_mps)
+            )
+        )
+        for name, col in zip(("x_m", "y_m", "yaw_rad", "speed_mps"), cols, strict=True):
+            if col.ndim != 1:
+                raise ValueError(f"{name} must be 1-D (N,), got shape {col.shape}")
+            _check_finite(name, col)
+        x, y, yaw, v = cols
+        n = x.shape[0]
+        k = self._k
+        ratios = np.asarray(self.params.gear_ratios) * self.params.final_drive  # (6,)
+        rpm = np.abs(v)[:, None] * ratios / self.params.wheel_radius_m * RPM_PER_RADPS  # (N, 6)
+        ok = rpm < START_GEAR_RPM
+        gear = np.where(ok.any(axis=1), np.argmax(ok, axis=1) + 1, len(ratios)).astype(float)
+        zeros = np.zeros(n)
+        s = CarState(
+            x_m=x, y_m=y, yaw_rad=yaw, vx_mps=v, vy_mps=zeros, r_radps=zeros,
+            omega_radps=v[:, None] / k.radius_m, alpha_rad=np.zeros((n, 4)),
+            ax_lag_mps2=zeros, ay_lag_mps2=zeros, ax_mps2=zeros, ay_mps2=zeros,
+            steer_wheel_rad=zeros, gear_engaged=gear, gear_target=gear, shift_timer_s=zeros,
+            force_feedback=zeros,
+        )  # fmt: skip
+        return pack(np, s, snapshot(np, k, s))
+
+    def step(self, state: np.ndarray, control: np.ndarray, grip: np.ndarray) -> np.ndarray:
+        """State after one 40 ms control period (TargetParams.substeps fixed substeps).
+
+        Args:
+            state: (N, STATE_DIM) float64.
+            control: (N, 4) [delta_cmd_rad (steering wheel), throttle, brake, requested gear].
+                Throttle/brake are clipped to [0, 1], the steering command to the lock, the
+                gear rounded and clipped to 1..6 (the gearbox applies the shift time).
+            grip: (N,) or scalar surface grip multiplier in (0, 2].
+        Raises:
+            ValueError: malformed shapes, NaN/inf (naming the field), grip out of range.
+        """
+        state = self._check_state(state)
+        u = self._command(control, grip, state.shape[0])
+        if self.backend == "numpy":
+            return step_state(np, self._k, state, u)
+        return self._step_jax(state, u)
+
+    def telemetry(self, state: np.ndarray, control: np.ndarray, grip: np.ndarray) -> Telemetry:
+        """Telemetry of `state`. The control and grip are checked but not needed: the state
+        holds the applied steering, the engaged gear and the last accelerations. With
+        latency=1 the snapshot taken before the last step is reported; with noise_std > 0
+        Gaussian noise is added to the sensor channels (velocities, yaw rate, accelerations,
+        rpm, slip angles, force feedback; not to pose, gear or steering angle)."""
+        state = self._check_state(state)
+        self._command(control, grip, state.shape[0])
+        if self.latency:
+            obs = state[:, OBS_START:].copy()
+        else:
+            obs = snapshot(np, self._k, unpack(state))
+        if self.noise_std > 0.0:
+            obs = self._add_noise(obs)
+        col = {name: obs[:, i] for i, name in enumerate(OBS_FIELDS)}
+        return Telemetry(
+            x_m=col["x_m"],
+            y_m=col["y_m"],
+            yaw_rad=col["yaw_rad"],
+            vx_mps=col["vx_mps"],
+            vy_mps=col["vy_mps"],
+            yaw_rate_radps=col["yaw_rate_radps"],
+            ax_g=col["ax_g"],
+            ay_g=col["ay_g"],
+            rpm=col["rpm"],
+            gear=np.rint(col["gear"]).astype(np.int64),
+            slip_angle_deg=obs[
+                :, OBS_FIELDS.index("slip_fl_deg") : OBS_FIELDS.index("slip_rr_deg") + 1
+            ],
+            force_feedback=col["force_feedback"],
+            steer_wheel_deg=col["steer_wheel_deg"],
+        )
+
+    def params_digest(self) -> str:
+        """Car + target parameters + backend-independent settings that change observations."""
+        return (
+            f"{self.name}:{self.params.digest()}:{self.target_params.digest()}"
+            f":noise{self.noise_std:g}:latency{self.latency}"
+        )
+
+    # --- helpers ----------------------------------------------------------------------------
+    def _check_state(self, state: np.ndarray) -> np.ndarray:
+        state = np.asarray(state, dtype=np.float64)
+        if state.ndim != 2 or state.shape[1] != STATE_DIM:
+            raise ValueError(f"state must have shape (N, {STATE_DIM}), got {state.shape}")
+        _check_finite("state", state, STATE_FIELDS)
+        return state
+
+    def _command(self, control: np.ndarray, grip: np.ndarray, n: int) -> Command:
+        control = np.asarray(control, dtype=np.float64)
+        if control.ndim != 2 or control.shape != (n, len(CONTROL_FIELDS)):
+            raise ValueError(
+                f"control must have shape ({n}, {len(CONTROL_FIELDS)}), got {control.shape}"
+            )
+        _check_finite("control", control, CONTROL_FIELDS)
+        grip = np.asarray(grip, dtype=np.float64)
+        if grip.ndim > 1 or (grip.ndim == 1 and grip.shape[0] != n):
+            raise ValueError(f"grip must be a scalar or shape ({n},), got {grip.shape}")
+        _check_finite("grip", np.atleast_1d(grip))
+        if np.any(grip <= GRIP_RANGE[0]) or np.any(grip > GRIP_RANGE[1]):
+            raise ValueError(f"grip must lie in ({GRIP_RANGE[0]}, {GRIP_RANGE[1]}], got {grip}")
+        lock = self.target_params.steer_lock_rad
+        n_gears = len(self.params.gear_ratios)
+        return Command(
+            steer_wheel_rad=np.clip(control[:, 0], -lock, lock),
+            throttle=np.clip(control[:, 1], 0.0, 1.0),
+            brake=np.clip(control[:, 2], 0.0, 1.0),
+            gear=np.clip(np.rint(control[:, 3]), 1, n_gears),
+            grip=np.broadcast_to(grip, (n,)).copy(),
+        )
+
+    def _add_noise(self, obs: np.ndarray) -> np.ndarray:
+        tp = self.target_params
+        std = dict.fromkeys(OBS_FIELDS, 0.0)
+        std.update(
+            vx_mps=tp.noise_speed_mps, vy_mps=tp.noise_speed_mps,
+            yaw_rate_radps=tp.noise_yaw_rate_radps, ax_g=tp.noise_accel_g, ay_g=tp.noise_accel_g,
+            rpm=tp.noise_rpm, force_feedback=tp.noise_ff,
+            **{f"slip_{w}_deg": tp.noise_slip_deg for w in ("fl", "fr", "rl", "rr")},
+        )  # fmt: skip
+        scale = self.noise_std * np.array([std[f] for f in OBS_FIELDS])  # (F,)
+        return obs + scale * self._rng.standard_normal(obs.shape)
+
+    def _step_jax(self, state: np.ndarray, u: Command) -> np.ndarray:
+        import jax
+        import jax.numpy as jnp
+
+        with jax.enable_x64(True):
+            if self._jit_step is None:
+                k = self._k
+
+                def f(state, steer, throttle, brake, gear, grip):
+                    cmd = Command(steer, throttle, brake, gear, grip)
+                    return step_state(jnp, k, state, cmd, loop=jax.lax.fori_loop)
+
+                self._jit_step = jax.jit(f)
+            out = self._jit_step(state, *u)
+            return np.asarray(out)
+
+
+__all__ = ["TargetDynamics", "IDX", "STATE_FIELDS"]
