@@ -415,7 +415,18 @@ def step_api(
 ) -> np.ndarray:
     """Public `step` of a variant: one control period from checked inputs."""
     xt, c, k = prepare(x, u, params, grip)
-    return field_last(rk4_period(f, xt, c, k))
+    return field_last(stop_guard(xt, rk4_period(f, xt, c, k)))
+
+
+def stop_guard(xt0: np.ndarray, xt1: np.ndarray, ls: LowSpeed = LOW_SPEED) -> np.ndarray:
+    """A car crawling forwards (planar speed < kin_lo_mps, vx >= 0) at the start of a period
+    ends it with vx >= 0: below kin_lo_mps only brakes, drag and the decaying kinematic terms
+    act, and their RK4 tails must not creep backwards (by ~1e-11 m/s otherwise). No drive
+    force points backwards, so this never removes real motion. Modifies xt1 in place."""
+    vx0, vy0 = xt0[3], xt0[4]
+    crawling = (vx0 >= 0.0) & (vx0 * vx0 + vy0 * vy0 < ls.kin_lo_mps**2)
+    xt1[3] = np.where(crawling & (xt1[3] < 0.0), 0.0, xt1[3])
+    return xt1
 
 
 # --- the Dynamics protocol, shared by both ODE variants -----------------------------------------
