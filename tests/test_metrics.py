@@ -23,11 +23,15 @@ def test_metrics_over_a_run():
     m = episode_metrics(infos)
     assert m["best_lap_s"] == 92.0
     assert m["best_reward"] == 150.0
-    assert m["episodes_to_first_success"] == 3
+    assert m["episodes_to_first_success"] == 2  # two failed episodes before
     assert (m["crashes"], m["low_speed"], m["failures"]) == (2, 1, 3)
     assert m["total_miles"] == pytest.approx(25350.0 / M_PER_MILE)
     assert m["miles_per_failure"] == pytest.approx(25350.0 / M_PER_MILE / 3)
     assert m["laps"] == 3 and m["episodes"] == 4
+
+
+def test_first_episode_success_counts_zero():
+    assert episode_metrics([ep("time_limit", (60.0,))])["episodes_to_first_success"] == 0
 
 
 def test_no_failure_and_no_success():

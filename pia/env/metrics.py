@@ -28,8 +28,9 @@ def episode_metrics(infos: Iterable[Mapping]) -> dict[str, float]:
     Returns a flat dict:
         best_lap_s: minimum completed lap time (NaN if no lap: the paper's "Fail").
         best_reward: maximum episodic return (`episode_return`).
-        episodes_to_first_success: 1-based index of the first episode with a completed
-            (timed, hence valid) lap; NaN if none.
+        episodes_to_first_success: episodes before the first one with a completed (timed,
+            hence valid) lap, i.e. its 0-based index (the paper's Table 7 reports 0.00 for
+            runs that never failed); NaN if none.
         crashes: episodes ended with 3+ wheels out ('crash').
         low_speed: episodes ended by the low-speed rule ('low_speed').
         failures: crashes + low_speed.
@@ -63,7 +64,7 @@ def episode_metrics(infos: Iterable[Mapping]) -> dict[str, float]:
         if times:
             best_lap = min(best_lap, *times) if not math.isnan(best_lap) else min(times)
             if math.isnan(first_success):
-                first_success = float(k + 1)
+                first_success = float(k)
         if not math.isnan(ret):
             best_reward = ret if math.isnan(best_reward) else max(best_reward, ret)
     failures = crashes + low_speed
