@@ -4,6 +4,7 @@ safety under SIGKILL (reference/store.md)."""
 from __future__ import annotations
 
 import json
+import mmap
 import os
 import signal
 import subprocess
@@ -34,7 +35,7 @@ def test_round_trip_is_bit_identical_and_files_are_plain_npy(tmp_path):
         assert ep["terminated"] == (i % 3 == 2) and ep["truncated"] == (i % 3 != 2)
     expected = [episode(0, i, n, 0)[2].sum(dtype=np.float64) for i, n in enumerate(LENGTHS)]
     np.testing.assert_array_equal(ds.returns(), expected)
-    assert isinstance(ds.obs, np.memmap) or isinstance(ds.obs.base, np.memmap)
+    assert isinstance(ds.obs.base, mmap.mmap) and not ds.obs.flags.writeable  # mapped, not read
     # After close, every file is an ordinary .npy with exactly the committed rows.
     rows = {"obs": sum(LENGTHS) + len(LENGTHS), "transition": sum(LENGTHS), "episode": len(LENGTHS)}
     for spec in field_table(ds.meta):

@@ -7,6 +7,7 @@ them; only the per-episode tables (a few int64 per episode) are loaded into RAM.
 
 from __future__ import annotations
 
+import mmap
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +39,11 @@ class EpisodeTable:
 
 
 def _load_field(path: Path, spec, rows: int) -> np.ndarray:
+    """The first `rows` rows of a field file, memory-mapped read-only (never read whole).
+
+    The map is advised MADV_RANDOM: samplers touch scattered rows, and the default
+    read-ahead would pull ~128 KiB from disk per touched 4 KiB page of a cold store.
+    """
     file = path / spec.file
     if not file.is_file():
         raise FileNotFoundError(f"{file}: missing (manifest lists field {spec.name!r})")
@@ -55,8 +61,13 @@ def _load_field(path: Path, spec, rows: int) -> np.ndarray:
         raise ValueError(f"{file}: truncated, {size} bytes on disk, header promises {need}")
     if rows == 0:
         return np.zeros((0, *spec.row_shape), dtype)
-    arr = np.load(file, mmap_mode="r", allow_pickle=False)
-    return arr[:rows]
+    with open(file, "rb") as f:
+        mm = mmap.mmap(f.fileno(), need, access=mmap.ACCESS_READ)
+    if hasattr(mmap, "MADV_RANDOM"):
+        mm.madvise(mmap.MADV_RANDOM)
+    arr = np.ndarray((rows, *spec.row_shape), dtype, buffer=mm, offset=offset)
+    arr.flags.writeable = False
+    return arr
 
 
 class Dataset:

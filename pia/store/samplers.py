@@ -42,14 +42,6 @@ def _vocab(given: list[str] | None, seen: list[str], kind: str) -> list[str]:
     return vocab
 
 
-def _gather(arr: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """arr[rows] with the reads in ascending order (page-friendly on a memory map)."""
-    order = np.argsort(rows, kind="stable")
-    out = np.empty((len(rows), *arr.shape[1:]), arr.dtype)
-    out[order] = arr[rows[order]]
-    return out
-
-
 @dataclass(frozen=True)
 class _Index:
     """Eligible episodes of all sources: sample g in [0, total) -> (episode j, offset)."""
@@ -85,7 +77,9 @@ class _Index:
         return int(self.starts_end[-1]) if len(self.starts_end) else 0
 
     def draw(self, rng: np.random.Generator, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
-        g = rng.integers(0, self.total, size=batch_size)  # (B,)
+        # Sorted: each dataset's samples form one contiguous block of the batch, read in
+        # ascending file order (page-friendly); a batch's row order carries no meaning.
+        g = np.sort(rng.integers(0, self.total, size=batch_size))  # (B,)
         j = np.searchsorted(self.starts_end, g, side="right")
         before = np.where(j > 0, self.starts_end[j - 1], 0)
         return j, g - before
@@ -129,9 +123,19 @@ class _Sampler:
         ids = {"track_id": self._track_of[src], "source_id": self._source_of[src]}
         return j, off, src, ids
 
-    def _per_source(self, src: np.ndarray):
-        for k in np.unique(src):
-            yield self.sources[k], np.flatnonzero(src == k)
+    def _blocks(self, src: np.ndarray):
+        """(dataset, slice of the batch) per dataset present; `src` is sorted."""
+        ks = np.unique(src)
+        bounds = np.searchsorted(src, ks), np.searchsorted(src, ks, side="right")
+        for k, a, b in zip(ks, *bounds, strict=True):
+            yield self.sources[k], slice(int(a), int(b))
+
+
+def _stack(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Concatenate per-dataset blocks (no copy when the batch comes from one dataset)."""
+    if len(parts) == 1:
+        return parts[0]
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
 class TransitionSampler(_Sampler):
@@ -159,24 +163,22 @@ class TransitionSampler(_Sampler):
         m = np.minimum(n, ix.length[j] - off)  # (B,) rewards summed, >= 1
         steps = np.arange(n)
         powers = self.gamma**steps  # (n,)
-        B, D, A = batch_size, self.meta.obs_dim, self.meta.act_dim
-        out = {
-            "obs": np.empty((B, D), np.float32),
-            "action": np.empty((B, A), np.float32),
-            "next_obs": np.empty((B, D), np.float32),
-            "reward": np.empty(B, np.float32),
-        }
-        for ds, rows in self._per_source(src):
+        parts = []
+        for ds, rows in self._blocks(src):
             t = ix.trans_start[j[rows]] + off[rows]  # (b,) transition row
             o = ix.obs_start[j[rows]] + off[rows]  # (b,) obs row of o_t
             mm = m[rows]
-            out["obs"][rows] = _gather(ds.obs, o)
-            out["next_obs"][rows] = _gather(ds.obs, o + mm)
-            out["action"][rows] = _gather(ds.action, t)
             r_rows = t[:, None] + np.minimum(steps, mm[:, None] - 1)  # (b, n), clipped inside
-            r = _gather(ds.reward, r_rows.reshape(-1)).reshape(r_rows.shape).astype(np.float64)
-            r *= steps < mm[:, None]
-            out["reward"][rows] = r @ powers
+            r = ds.reward[r_rows].astype(np.float64) * (steps < mm[:, None])  # (b, n)
+            parts.append(
+                {
+                    "obs": ds.obs[o],
+                    "action": ds.action[t],
+                    "reward": (r @ powers).astype(np.float32),
+                    "next_obs": ds.obs[o + mm],
+                }
+            )
+        out = _stack(parts)
         ends = ix.terminated[j] & (off + m == ix.length[j])
         out["discount"] = np.where(ends, 0.0, self.gamma**m).astype(np.float32)
         return {**out, **ids}
@@ -199,18 +201,12 @@ class SequenceSampler(_Sampler):
     def sample(self, rng: np.random.Generator, batch_size: int) -> dict[str, np.ndarray]:
         j, off, src, ids = self._draw(rng, batch_size)
         ix, H = self._index, self.horizon
-        B, D, A = batch_size, self.meta.obs_dim, self.meta.act_dim
-        out = {
-            "obs": np.empty((B, H + 1, D), np.float32),
-            "action": np.empty((B, H, A), np.float32),
-            "reward": np.empty((B, H), np.float32),
-        }
-        for ds, rows in self._per_source(src):
+        parts = []
+        for ds, rows in self._blocks(src):
             o = (ix.obs_start[j[rows]] + off[rows])[:, None] + np.arange(H + 1)  # (b, H+1)
             t = (ix.trans_start[j[rows]] + off[rows])[:, None] + np.arange(H)  # (b, H)
-            out["obs"][rows] = _gather(ds.obs, o.reshape(-1)).reshape(len(rows), H + 1, D)
-            out["action"][rows] = _gather(ds.action, t.reshape(-1)).reshape(len(rows), H, A)
-            out["reward"][rows] = _gather(ds.reward, t.reshape(-1)).reshape(len(rows), H)
+            parts.append({"obs": ds.obs[o], "action": ds.action[t], "reward": ds.reward[t]})
+        out = _stack(parts)
         last = (off + H == ix.length[j])[:, None] & (np.arange(H) == H - 1)  # (B, H)
         out["terminated"] = last & ix.terminated[j][:, None]
         return {**out, **ids}
