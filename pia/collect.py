@@ -46,6 +46,11 @@ class VectorStep:
     def done(self) -> np.ndarray:
         return self.active & (self.terminated | self.truncated)
 
+    @property
+    def end_infos(self) -> dict:
+        """The infos describing the ended episodes (same-step autoreset: "final_info")."""
+        return self.infos.get("final_info", self.infos)
+
 
 class VectorStepper:
     """Wraps a vector env; `reset(seed)` -> obs (N, O), `step(action)` -> VectorStep."""
@@ -160,6 +165,14 @@ def collect(
 
     while budget_left():
         action = np.asarray(policy(obs, rng))
+        if action.shape != (env.num_envs, *env.single_action_space.shape):
+            raise ValueError(
+                f"policy returned action shape {action.shape}, expected "
+                f"{(env.num_envs, *env.single_action_space.shape)}"
+            )
+        if not np.all(np.isfinite(action)):
+            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(action))[0])
+            raise ValueError(f"policy returned a non-finite action at index {bad}")
         step = stepper.step(action)
         recorder.record(action, step)
         ep_return[step.active] += step.reward[step.active]

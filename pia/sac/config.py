@@ -88,3 +88,6 @@ PAPER = SACConfig()
 
 SMOKE = SACConfig(batch_size=16, policy_hidden=(32, 32), q_hidden=(32, 32), start_steps=50)
 """Tiny networks for tests and CLI smoke runs."""
+
+TINY = SACConfig(batch_size=16, policy_hidden=(16,), q_hidden=(16,), start_steps=50)
+"""One hidden layer of 16: the unit tests (fast to compile)."""

@@ -44,7 +44,7 @@ class TrainConfig:
     eval_interval: int = 0
     """Env steps between deterministic evaluations (0: none; Table 15 uses 100,000)."""
     eval_episodes: int = 1
-    """Episodes per evaluation, one per eval-env copy (Table 15: 1)."""
+    """Episodes per evaluation, spread over the eval env's copies (Table 15: 1)."""
     log_interval: int = 1000
     """Env steps between rows of training metrics."""
     checkpoint_interval: int = 0
@@ -66,8 +66,9 @@ def _unscale_action(action: np.ndarray, space: gym.spaces.Box) -> np.ndarray:
     return (2.0 * (np.asarray(action, np.float64) - low) / (high - low) - 1.0).astype(np.float32)
 
 
-def _episode_info(infos: dict, i: int) -> dict[str, float]:
-    """Numeric scalar entries of a vector env's info dict for env i (masked by "_key")."""
+def _episode_info(infos: dict, i: int) -> dict[str, float | str]:
+    """Scalar entries (numbers, strings) of a vector env's info dict for env i (masked by
+    "_key"), e.g. the racing env's lap_count, best_lap_s and termination reason."""
     out = {}
     for k, v in infos.items():
         if k.startswith("_") or k in ("final_obs", "final_info"):
@@ -78,6 +79,8 @@ def _episode_info(infos: dict, i: int) -> dict[str, float]:
         arr = np.asarray(v)
         if arr.ndim == 1 and arr.dtype.kind in "biuf":
             out[f"info/{k}"] = float(arr[i])
+        elif arr.ndim == 1 and arr.dtype.kind in "USO" and isinstance(arr[i], str):
+            out[f"info/{k}"] = str(arr[i])
     return out
 
 
@@ -152,7 +155,7 @@ class Trainer:
                 "return": float(self._ep_return[i]),
                 "length": int(self._ep_length[i]),
                 "terminated": bool(step.terminated[i]),
-                **_episode_info(step.infos, i),
+                **_episode_info(step.end_infos, i),
             }
             self.episodes.append(row)
             self.log({"kind": "episode", **row})
@@ -178,37 +181,34 @@ class Trainer:
         return metrics
 
     def evaluate(self) -> dict:
-        """Deterministic tanh(mu) actions, one episode per eval-env copy."""
-        env = self.eval_env
-        n = env.num_envs
-        obs, _ = env.reset(seed=10_000_019 + self.env_steps)
-        returns, lengths = np.zeros(n), np.zeros(n, np.int64)
-        finished = np.zeros(n, bool)
-        infos_at_end: list[dict] = [{} for _ in range(n)]
-        while not finished.all():
-            obs = np.asarray(obs, np.float32).reshape(n, -1)
+        """Deterministic tanh(mu) actions until `eval_episodes` episodes have ended (spread
+        over the eval env's copies); means of the return, length and numeric episode infos."""
+        stepper = VectorStepper(self.eval_env)
+        space = self.eval_env.single_action_space
+        obs = stepper.reset(seed=10_000_019 + self.env_steps)
+        ep_return = np.zeros(stepper.num_envs)
+        ep_length = np.zeros(stepper.num_envs, np.int64)
+        rows: list[dict] = []
+        while len(rows) < self.tcfg.eval_episodes:
             action = agent.act(self.state.policy_params, obs, self.state.key, self.cfg, True)
-            obs, reward, term, trunc, infos = env.step(
-                _scale_action(np.asarray(action), env.single_action_space)
-            )
-            live = ~finished
-            returns[live] += np.asarray(reward)[live]
-            lengths[live] += 1
-            ended = live & (np.asarray(term) | np.asarray(trunc))
-            for i in np.flatnonzero(ended):
-                infos_at_end[i] = _episode_info(infos, i)
-            finished |= ended
-        row = {
-            "env_steps": self.env_steps,
-            "eval/return_mean": float(returns.mean()),
-            "eval/return_min": float(returns.min()),
-            "eval/length_mean": float(lengths.mean()),
-        }
-        for k in infos_at_end[0]:
-            row[f"eval/{k[5:]}_mean"] = float(np.mean([d.get(k, np.nan) for d in infos_at_end]))
-        self.evals.append(row)
-        self.log({"kind": "eval", **row})
-        return row
+            step = stepper.step(_scale_action(np.asarray(action), space))
+            ep_return[step.active] += step.reward[step.active]
+            ep_length[step.active] += 1
+            for i in np.flatnonzero(step.done):
+                info = _episode_info(step.end_infos, i)
+                rows.append({"return": ep_return[i], "length": ep_length[i], **info})
+            ep_return[step.done], ep_length[step.done] = 0.0, 0
+            obs = step.obs
+        rows = rows[: self.tcfg.eval_episodes]
+        out = {"env_steps": self.env_steps}
+        for k, v in rows[0].items():
+            if not isinstance(v, str):
+                name = k.removeprefix("info/")
+                out[f"eval/{name}_mean"] = float(np.mean([r.get(k, np.nan) for r in rows]))
+        out["eval/return_min"] = float(min(r["return"] for r in rows))
+        self.evals.append(out)
+        self.log({"kind": "eval", **out})
+        return out
 
     def run(self, checkpoint_path: str | Path | None = None) -> None:
         """Train until `total_env_steps`; checkpoint every `checkpoint_interval` and at the end."""
