@@ -1,0 +1,64 @@
+"""The rpm-based automatic shift rule (pia.dynamics.gearbox)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pia.dynamics import gearbox, ode
+from pia.params import F3
+
+
+def test_thresholds_shift_up_and_down_one_gear():
+    gear = np.array([1, 3, 6, 1, 4, 2])
+    rpm = np.array([7000.0, 7400.0, 7500.0, 3000.0, 4500.0, 5000.0])
+    np.testing.assert_array_equal(gearbox.shift(gear, rpm), [2, 4, 6, 1, 3, 2])
+
+
+def test_no_upshift_off_throttle():
+    gear, rpm = np.array([2, 2]), np.array([7200.0, 7200.0])
+    np.testing.assert_array_equal(gearbox.shift(gear, rpm, np.array([0.0, 0.8])), [2, 3])
+
+
+def test_gears_are_rounded_and_clipped():
+    out = gearbox.shift(np.array([0.0, 2.6, 9.0]), np.full(3, 5000.0))
+    np.testing.assert_array_equal(out, [1, 3, 6])
+    assert out.dtype == np.int64
+
+
+def test_bad_inputs_raise():
+    with pytest.raises(ValueError, match="rpm"):
+        gearbox.shift(np.array([1]), np.array([np.nan]))
+    with pytest.raises(ValueError, match="gear"):
+        gearbox.shift(np.array([np.inf]), np.array([3000.0]))
+    with pytest.raises(ValueError, match="downshift_rpm"):
+        gearbox.shift(np.array([1]), np.array([3000.0]), upshift_rpm=4000, downshift_rpm=5000)
+
+
+def test_hysteresis_no_hunting():
+    # after an upshift at the threshold the rpm lands above the downshift threshold (all gears)
+    ratios = np.asarray(F3.gear_ratios)
+    landing = gearbox.UPSHIFT_RPM * ratios[1:] / ratios[:-1]
+    assert landing.min() > gearbox.DOWNSHIFT_RPM
+    after_down = gearbox.DOWNSHIFT_RPM * ratios[:-1] / ratios[1:]
+    assert after_down.max() < gearbox.UPSHIFT_RPM
+
+
+def test_upshift_point_is_past_the_wheel_force_crossover():
+    # at UPSHIFT_RPM the next gear already gives at least ~the same wheel force (Table 5)
+    ratios = np.asarray(F3.gear_ratios)
+    rpm = gearbox.UPSHIFT_RPM
+    t_now = np.interp(rpm, F3.torque_map_rpm, F3.torque_map_nm) * ratios[:-1]
+    t_next = np.interp(rpm * ratios[1:] / ratios[:-1], F3.torque_map_rpm, F3.torque_map_nm)
+    assert np.all(t_next * ratios[1:] >= 0.99 * t_now)
+
+
+def test_full_throttle_run_goes_through_every_gear_once():
+    x, gear = np.zeros((1, 6)), np.ones(1, dtype=np.int64)
+    history = []
+    for _ in range(1250):
+        gear = gearbox.shift(gear, ode.engine_rpm(x[:, 3], gear), np.ones(1))
+        x = ode.step(x, np.array([[0.0, 1.0, 0.0, gear[0]]]))
+        history.append(int(gear[0]))
+    changes = [g for i, g in enumerate(history) if i == 0 or g != history[i - 1]]
+    assert changes == [1, 2, 3, 4, 5, 6]
