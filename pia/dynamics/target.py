@@ -17,6 +17,8 @@ asynchronous observations).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from pia.dynamics.protocol import CONTROL_FIELDS, Telemetry
@@ -69,7 +71,8 @@ class TargetDynamics:
         latency: observation latency in control steps, 0 or 1.
         seed: seed of the sensor-noise generator.
         target_params: the extra parameters; None means target_params.TARGET.
-        backend: "numpy" (reference) or "jax" (jitted, same equations).
+        backend: "jax" (jitted, the default: fast) or "numpy" (the reference, goldens); the
+            two agree to ~1e-11 (tests/test_target_jax.py).
     """
 
     name = "target"
@@ -82,7 +85,7 @@ class TargetDynamics:
         latency: int = 0,
         seed: int = 0,
         target_params: TargetParams | None = None,
-        backend: str = "numpy",
+        backend: str = "jax",
     ) -> None:
         if not (np.isfinite(noise_std) and noise_std >= 0.0):
             raise ValueError(f"noise_std must be finite and >= 0, got {noise_std}")
@@ -98,7 +101,6 @@ class TargetDynamics:
         self.backend = backend
         self._k = constants(self.params, self.target_params)
         self._rng = np.random.default_rng(seed)
-        self._jit_step = None
 
     # --- protocol ---------------------------------------------------------------------------
     def initial_state(
@@ -236,20 +238,35 @@ class TargetDynamics:
         return obs + scale * self._rng.standard_normal(obs.shape)
 
     def _step_jax(self, state: np.ndarray, u: Command) -> np.ndarray:
+        """Jitted step. The batch is padded (repeating row 0) to the next power of two, so
+        an env stepping varying subsets of cars compiles at most log2(N) + 1 shapes."""
         import jax
-        import jax.numpy as jnp
 
+        n = state.shape[0]
+        padded = 1 << max(n - 1, 0).bit_length()
+        if padded != n:
+            rows = np.concatenate([np.arange(n), np.zeros(padded - n, dtype=np.int64)])
+            state = state[rows]
+            u = Command(*(a[rows] for a in u))
         with jax.enable_x64(True):
-            if self._jit_step is None:
-                k = self._k
+            out = np.asarray(_jitted_step(self.params, self.target_params)(state, *u))
+        return out[:n] if padded != n else out
 
-                def f(state, steer, throttle, brake, gear, grip):
-                    cmd = Command(steer, throttle, brake, gear, grip)
-                    return step_state(jnp, k, state, cmd, loop=jax.lax.fori_loop)
 
-                self._jit_step = jax.jit(f)
-            out = self._jit_step(state, *u)
-            return np.asarray(out)
+@functools.lru_cache(maxsize=8)
+def _jitted_step(params: CarParams, target_params: TargetParams):
+    """step_state under jax.jit for one car (shared by all instances: compiled once per
+    batch shape). Call it inside `jax.enable_x64(True)`."""
+    import jax
+    import jax.numpy as jnp
+
+    k = constants(params, target_params)
+
+    def f(state, steer, throttle, brake, gear, grip):
+        cmd = Command(steer, throttle, brake, gear, grip)
+        return step_state(jnp, k, state, cmd, loop=jax.lax.fori_loop)
+
+    return jax.jit(f)
 
 
 __all__ = ["TargetDynamics", "IDX", "STATE_FIELDS"]

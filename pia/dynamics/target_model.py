@@ -272,16 +272,16 @@ def substep(xp, k: Constants, s: CarState, u: Command) -> CarState:
     )
 
 
-def python_loop(n: int, body, carry):
+def python_loop(lower: int, upper: int, body, carry):
     """`lax.fori_loop` semantics for the NumPy path."""
-    for i in range(n):
+    for i in range(lower, upper):
         carry = body(i, carry)
     return carry
 
 
 def advance(xp, k: Constants, s: CarState, u: Command, loop=python_loop) -> CarState:
     """One control period: tp.substeps substeps with the control held (loop over time only)."""
-    return loop(k.tp.substeps, lambda _, c: substep(xp, k, c, u), s)
+    return loop(0, k.tp.substeps, lambda _, c: substep(xp, k, c, u), s)
 
 
 def snapshot(xp, k: Constants, s: CarState):
