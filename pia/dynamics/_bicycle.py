@@ -147,13 +147,12 @@ class Controls(NamedTuple):
     tau: np.ndarray  # overall ratio gear_ratio[G-1] * final drive (C.5)
     rpm_per_mps: np.ndarray  # C.5: tau / R_w * 60 / 2pi
     drive_gain: np.ndarray  # C.5: D tau / R_w, N per N m of engine torque
-    brake_front_n: np.ndarray  # C.6: C_Bf B
-    brake_rear_n: np.ndarray  # C.6: C_Br B
     grip: np.ndarray  # surface grip multiplier
-    peak_front: np.ndarray  # front Pacejka D times grip (lateral capacity per unit load)
-    peak_rear: np.ndarray  # rear Pacejka D times grip
-    long_cap_front: np.ndarray  # D_f^x times grip (C.6 capacity per unit load)
-    long_cap_rear: np.ndarray  # D_r^x times grip
+    # axle-stacked terms, shape (2, ...): row 0 front axle, row 1 rear axle
+    brake_n: np.ndarray  # C.6: C_Bf B, C_Br B
+    peak: np.ndarray  # Pacejka D times grip: lateral capacity per unit load (C.4, C.7)
+    long_cap: np.ndarray  # D_f^x, D_r^x times grip: C.6 capacity per unit load
+    axle_arm_m: np.ndarray  # (2, 1, ...) l_f, -l_r: lateral velocity of an axle = vy + arm r
 
 
 def _first_bad(a: np.ndarray) -> tuple[int, ...]:
@@ -224,24 +223,31 @@ def prepare_controls(
         tau=tau,
         rpm_per_mps=tau * (RPM_PER_RADPS / k.wheel_radius_m),
         drive_gain=throttle * tau / k.wheel_radius_m,
-        brake_front_n=k.brake_front_n * brake,
-        brake_rear_n=k.brake_rear_n * brake,
         grip=grip,
-        peak_front=k.tire_front.D * grip,
-        peak_rear=k.tire_rear.D * grip,
-        long_cap_front=k.long_capacity_front * grip,
-        long_cap_rear=k.long_capacity_rear * grip,
+        brake_n=np.stack([k.brake_front_n * brake, k.brake_rear_n * brake]),
+        peak=np.stack([k.tire_front.D * grip, k.tire_rear.D * grip]),
+        long_cap=np.stack([k.long_capacity_front * grip, k.long_capacity_rear * grip]),
+        axle_arm_m=axle_column((k.lf_m, -k.lr_m), len(shape)),
     )
+
+
+@functools.lru_cache(maxsize=256)
+def axle_column(values: tuple[float, float], batch_ndim: int) -> np.ndarray:
+    """(2, 1, ...) array of a front/rear constant pair that broadcasts against (2, *batch)."""
+    col = np.asarray(values, dtype=np.float64).reshape((2,) + (1,) * batch_ndim)
+    col.flags.writeable = False
+    return col
 
 
 # --- C.2 slip angles ------------------------------------------------------------------------
 
 
 class Slip(NamedTuple):
-    alpha_front_rad: np.ndarray
-    alpha_rear_rad: np.ndarray
-    dynamic_weight: np.ndarray
-    """Blend weight of the dynamic model, 0 (kinematic, at rest) .. 1 (above kin_hi_mps)."""
+    alpha_rad: np.ndarray
+    """(2, ...) slip angles of the front and rear axle, rad."""
+    dynamic_weight: np.ndarray | None
+    """Blend weight of the dynamic model, 0 (kinematic, at rest) .. 1 (above kin_hi_mps);
+    None when every car is above kin_hi_mps (weight 1: the blend terms vanish exactly)."""
 
 
 def slip_angles(xt: np.ndarray, c: Controls, k: CarConstants, ls: LowSpeed = LOW_SPEED) -> Slip:
@@ -254,14 +260,16 @@ def slip_angles(xt: np.ndarray, c: Controls, k: CarConstants, ls: LowSpeed = LOW
     """
     vx, vy, r = xt[3], xt[4], xt[5]
     vx_floor = np.maximum(np.abs(vx), ls.slip_floor_mps)
-    steer = np.where(vx >= 0.0, c.delta_rad, -c.delta_rad)
-    alpha_f = steer - np.arctan2(vy + r * k.lf_m, vx_floor)
-    alpha_r = np.arctan2(r * k.lr_m - vy, vx_floor)
+    alpha = np.arctan2(vy + c.axle_arm_m * r, vx_floor)  # (2, ...)
+    np.negative(alpha, out=alpha)
+    alpha[0] += np.where(vx >= 0.0, c.delta_rad, -c.delta_rad)
     # smoothstep in the planar speed: kinematic below kin_lo_mps, dynamic above kin_hi_mps
-    speed = np.sqrt(vx * vx + vy * vy)
-    s = (speed - ls.kin_lo_mps) * (1.0 / (ls.kin_hi_mps - ls.kin_lo_mps))
+    speed2 = vx * vx + vy * vy
+    if speed2.min(initial=np.inf) >= ls.kin_hi_mps**2:
+        return Slip(alpha, None)
+    s = (np.sqrt(speed2) - ls.kin_lo_mps) * (1.0 / (ls.kin_hi_mps - ls.kin_lo_mps))
     s = np.minimum(np.maximum(s, 0.0), 1.0)
-    return Slip(alpha_f, alpha_r, s * s * (3.0 - 2.0 * s))
+    return Slip(alpha, s * s * (3.0 - 2.0 * s))
 
 
 # --- C.5 drivetrain and engine torque ---------------------------------------------------------
@@ -291,8 +299,7 @@ def engine_torque(rpm: np.ndarray, k: CarConstants) -> np.ndarray:
 
 class Longitudinal(NamedTuple):
     drag_n: np.ndarray  # F_drag
-    fx_front_n: np.ndarray  # F_xf before the capacity clip
-    fx_rear_n: np.ndarray  # F_xr before the capacity clip
+    fx_n: np.ndarray  # (2, ...) F_xf, F_xr before the capacity clip
 
 
 def longitudinal_forces(
@@ -307,10 +314,17 @@ def longitudinal_forces(
     """
     drag = (-k.half_rho_s * k.drag_coeff) * vx_mps * np.abs(vx_mps)
     ramp = np.minimum(np.maximum(vx_mps * (1.0 / ls.stop_mps), -1.0), 1.0)
-    fx_front = -c.brake_front_n * ramp
-    f_eng = engine_torque(engine_rpm(vx_mps, c.rpm_per_mps, k), k) * c.drive_gain
-    fx_rear = f_eng - c.brake_rear_n * ramp
-    return Longitudinal(drag, fx_front, fx_rear)
+    fx = c.brake_n * ramp  # (2, ...)
+    np.negative(fx, out=fx)
+    fx[1] += engine_torque(engine_rpm(vx_mps, c.rpm_per_mps, k), k) * c.drive_gain
+    return Longitudinal(drag, fx)
+
+
+def capacity_clip(fx_n: np.ndarray, cap_n: np.ndarray) -> np.ndarray:
+    """C.6 pure-longitudinal limits, |F_x| <= D^x F_z per axle (2, ...). The front is clipped
+    symmetrically, which equals the appendix's [-cap, 0] whenever vx >= 0 (brake-only front);
+    it also limits a brake opposing a (spin-only) backward motion."""
+    return np.minimum(np.maximum(fx_n, -cap_n), cap_n)
 
 
 # --- C.1 rigid-body kinematics and dynamics ---------------------------------------------------
@@ -321,39 +335,39 @@ def rigid_body(
     c: Controls,
     k: CarConstants,
     drag_n: np.ndarray,
-    fx_front_n: np.ndarray,
-    fy_front_n: np.ndarray,
-    fx_rear_n: np.ndarray,
-    fy_rear_n: np.ndarray,
-    dynamic_weight: np.ndarray,
+    fx_n: np.ndarray,
+    fy_n: np.ndarray,
+    dynamic_weight: np.ndarray | None,
     ls: LowSpeed = LOW_SPEED,
 ) -> np.ndarray:
     """C.1 equations of motion, with lateral forces faded in by the low-speed blend weight w.
 
+    fx_n, fy_n are the (2, ...) axle forces in the tyre frames (row 0 front, row 1 rear).
     Below kin_hi_mps, vy and r also relax (time constant kin_tau_s, weight 1 - w) to the
     kinematic bicycle: r_kin = vx tan(delta) / w_b, vy_kin = r_kin l_r (rear axle not slipping).
     xt is (6, ...) field-first; returns xdot (6, ...) field-first.
     """
     psi, vx, vy, r = xt[2], xt[3], xt[4], xt[5]
     w = dynamic_weight
-    fyf = w * fy_front_n
-    fyr = w * fy_rear_n
+    fyf, fyr = (fy_n[0], fy_n[1]) if w is None else (w * fy_n[0], w * fy_n[1])
+    fxf = fx_n[0]
     # front axle force in the body frame (tyre frame rotated by delta)
-    front_x = fx_front_n * c.cos_delta - fyf * c.sin_delta
-    front_y = fx_front_n * c.sin_delta + fyf * c.cos_delta
+    front_x = fxf * c.cos_delta - fyf * c.sin_delta
+    front_y = fxf * c.sin_delta + fyf * c.cos_delta
     xdot = np.empty(xt.shape)
     cos_psi, sin_psi = np.cos(psi), np.sin(psi)
     xdot[0] = vx * cos_psi - vy * sin_psi
     xdot[1] = vx * sin_psi + vy * cos_psi
     xdot[2] = r
     inv_m = 1.0 / k.mass_kg
-    xdot[3] = (drag_n + fx_rear_n + front_x) * inv_m + vy * r
-    vy_dot = (fyr + front_y) * inv_m - vx * r
-    r_dot = (front_y * k.lf_m - fyr * k.lr_m) * (1.0 / k.iz_kgm2)
-    r_kin = vx * c.r_kin_gain
-    relax = (1.0 - w) * (1.0 / ls.kin_tau_s)
-    xdot[4] = vy_dot + relax * (r_kin * k.lr_m - vy)
-    xdot[5] = r_dot + relax * (r_kin - r)
+    xdot[3] = (drag_n + fx_n[1] + front_x) * inv_m + vy * r
+    xdot[4] = (fyr + front_y) * inv_m - vx * r
+    xdot[5] = (front_y * k.lf_m - fyr * k.lr_m) * (1.0 / k.iz_kgm2)
+    if w is not None:
+        r_kin = vx * c.r_kin_gain
+        relax = (1.0 - w) * (1.0 / ls.kin_tau_s)
+        xdot[4] += relax * (r_kin * k.lr_m - vy)
+        xdot[5] += relax * (r_kin - r)
     return xdot
 
 
@@ -433,18 +447,16 @@ def stop_guard(xt0: np.ndarray, xt1: np.ndarray, ls: LowSpeed = LOW_SPEED) -> np
 
 
 class AxleForces(NamedTuple):
-    """Everything a variant computes on the way to xdot (used by telemetry)."""
+    """What a variant computes on the way to xdot (used by telemetry); axle arrays are
+    (2, ...), row 0 front, row 1 rear, after all limits."""
 
     slip: Slip
-    fz_front_n: np.ndarray
-    fz_rear_n: np.ndarray
+    fz_n: np.ndarray
     drag_n: np.ndarray
-    fx_front_n: np.ndarray
-    fy_front_n: np.ndarray
-    fx_rear_n: np.ndarray
-    fy_rear_n: np.ndarray
+    fx_n: np.ndarray
+    fy_n: np.ndarray
     fy_front_capacity_n: np.ndarray
-    """Lateral capacity of the front axle (D_fy F_zf grip): normalises force feedback."""
+    """Lateral capacity of the front axle (D_fy grip F_zf): normalises force feedback."""
 
 
 class BicycleDynamics:
@@ -496,10 +508,10 @@ class BicycleDynamics:
         xdot = self._derivatives(xt, c, k)
         ax, ay = total_accelerations(xt, xdot)
         g = self.params.gravity_mps2
-        alpha_f = np.rad2deg(f.slip.alpha_front_rad)
-        alpha_r = np.rad2deg(f.slip.alpha_rear_rad)
-        slip_deg = np.stack([alpha_f, alpha_f, alpha_r, alpha_r], axis=-1)  # (N, 4)
-        ffb = f.slip.dynamic_weight * f.fy_front_n / (f.fy_front_capacity_n + LOW_SPEED.eps_n)
+        alpha_deg = np.rad2deg(f.slip.alpha_rad)  # (2, N)
+        slip_deg = np.stack([alpha_deg[0], alpha_deg[0], alpha_deg[1], alpha_deg[1]], axis=-1)
+        w = 1.0 if f.slip.dynamic_weight is None else f.slip.dynamic_weight
+        ffb = w * f.fy_n[0] / (f.fy_front_capacity_n + LOW_SPEED.eps_n)
         return Telemetry(
             x_m=xt[0],
             y_m=xt[1],

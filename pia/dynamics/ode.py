@@ -11,6 +11,9 @@ ambiguous (slip signs, E inside the sine, low-speed regularisation, ...).
 
 from __future__ import annotations
 
+import functools
+from typing import NamedTuple
+
 import numpy as np
 
 from pia.dynamics._bicycle import (
@@ -20,6 +23,8 @@ from pia.dynamics._bicycle import (
     BicycleDynamics,
     CarConstants,
     Controls,
+    axle_column,
+    capacity_clip,
     car_constants,
     derivatives_api,
     longitudinal_forces,
@@ -41,24 +46,60 @@ def engine_rpm(vx_mps: np.ndarray, gear: np.ndarray, params: CarParams | None = 
     )
 
 
-def normal_loads(vx_mps: np.ndarray, k: CarConstants) -> tuple[np.ndarray, np.ndarray]:
-    """C.3: static axle loads plus quadratic downforce split eta / (1 - eta), floored at 0. N."""
-    v2 = vx_mps * vx_mps
-    fz_front = np.maximum(0.0, k.fz_front_static_n + k.downforce_front * v2)
-    fz_rear = np.maximum(0.0, k.fz_rear_static_n + k.downforce_rear * v2)
-    return fz_front, fz_rear
+def normal_loads(vx_mps: np.ndarray, k: CarConstants, batch_ndim: int) -> np.ndarray:
+    """C.3: static axle loads plus quadratic downforce split eta / (1 - eta), floored at 0.
+
+    Returns (2, ...) [F_zf, F_zr], N.
+    """
+    static = axle_column((k.fz_front_static_n, k.fz_rear_static_n), batch_ndim)
+    aero = axle_column((k.downforce_front, k.downforce_rear), batch_ndim)
+    fz = aero * (vx_mps * vx_mps)
+    fz += static
+    return np.maximum(fz, 0.0, out=fz)
 
 
-def magic_formula(alpha_rad: np.ndarray, tire: Pacejka, peak: np.ndarray) -> np.ndarray:
+class TyreColumns(NamedTuple):
+    """Magic Formula coefficients of several axles as (A, 1, ...) columns that broadcast
+    against axle-stacked slips (A, *batch); flags skip the terms that are zero."""
+
+    B: np.ndarray
+    C: np.ndarray
+    E: np.ndarray
+    Sh: np.ndarray
+    Sv: np.ndarray
+    has_e: bool
+    has_sh: bool
+    has_sv: bool
+
+
+@functools.lru_cache(maxsize=256)
+def tyre_columns(tires: tuple[Pacejka, ...], batch_ndim: int) -> TyreColumns:
+    shape = (len(tires),) + (1,) * batch_ndim
+
+    def col(name: str) -> np.ndarray:
+        return np.array([getattr(t, name) for t in tires], dtype=np.float64).reshape(shape)
+
+    E, Sh, Sv = col("E"), col("Sh"), col("Sv")
+    return TyreColumns(col("B"), col("C"), E, Sh, Sv, bool(E.any()), bool(Sh.any()), bool(Sv.any()))
+
+
+def pacejka(alpha_rad: np.ndarray, t: TyreColumns, peak: np.ndarray) -> np.ndarray:
     """C.4 per unit load: S_v + D sin(C atan(phi - E (phi - atan phi))), phi = B (alpha + S_h).
 
     E sits inside the sine (issue convention; the appendix's E outside grows without bound
-    for the rear E = -0.5). `peak` is D times the grip multiplier.
+    for the rear E = -0.5). `peak` is D times the grip multiplier. Axle-stacked arrays.
     """
-    phi = tire.B * (alpha_rad + tire.Sh)
-    if tire.E != 0.0:
-        phi = phi - tire.E * (phi - np.arctan(phi))
-    return tire.Sv + peak * np.sin(tire.C * np.arctan(phi))
+    phi = t.B * (alpha_rad + t.Sh) if t.has_sh else t.B * alpha_rad
+    if t.has_e:
+        phi = phi - t.E * (phi - np.arctan(phi))
+    mf = peak * np.sin(t.C * np.arctan(phi))
+    return mf + t.Sv if t.has_sv else mf
+
+
+def magic_formula(alpha_rad: np.ndarray, tire: Pacejka, peak: np.ndarray) -> np.ndarray:
+    """C.4 for one tyre (see `pacejka`), alpha and peak of the same batch shape."""
+    alpha_rad = np.asarray(alpha_rad, dtype=np.float64)
+    return pacejka(alpha_rad, tyre_columns((tire,), alpha_rad.ndim), peak)[0]
 
 
 def friction_ellipse(
@@ -74,31 +115,24 @@ def friction_ellipse(
 
 
 def forces(xt: np.ndarray, c: Controls, k: CarConstants) -> AxleForces:
-    """Axle forces of the full model (C.2-C.7) at the field-first state xt (6, ...)."""
+    """Axle forces of the full model (C.2-C.7) at the field-first state xt (6, ...).
+    Front and rear axle are computed together as (2, ...) stacks."""
     vx = xt[3]
     slip = slip_angles(xt, c, k)  # C.2
-    fz_f, fz_r = normal_loads(vx, k)  # C.3
-    fy_f = fz_f * magic_formula(slip.alpha_front_rad, k.tire_front, c.peak_front)  # C.4
-    fy_r = fz_r * magic_formula(slip.alpha_rear_rad, k.tire_rear, c.peak_rear)
+    fz = normal_loads(vx, k, vx.ndim)  # C.3
+    tyres = tyre_columns((k.tire_front, k.tire_rear), vx.ndim)
+    fy = fz * pacejka(slip.alpha_rad, tyres, c.peak)  # C.4
     lon = longitudinal_forces(vx, c, k)  # C.5, C.6
-    # C.6 pure-longitudinal capacity limits; the front is clipped symmetrically so a brake
-    # opposing a (spin-only) backward motion is also limited (equal to [-cap, 0] for vx >= 0)
-    cap_xf = c.long_cap_front * fz_f
-    cap_xr = c.long_cap_rear * fz_r
-    fx_f = np.minimum(np.maximum(lon.fx_front_n, -cap_xf), cap_xf)
-    fx_r = np.minimum(np.maximum(lon.fx_rear_n, -cap_xr), cap_xr)
-    cap_yf = c.peak_front * fz_f
-    fx_f, fy_f = friction_ellipse(fx_f, fy_f, cap_xf, cap_yf)  # C.7
-    fx_r, fy_r = friction_ellipse(fx_r, fy_r, cap_xr, c.peak_rear * fz_r)
-    return AxleForces(slip, fz_f, fz_r, lon.drag_n, fx_f, fy_f, fx_r, fy_r, cap_yf)
+    cap_x = c.long_cap * fz
+    fx = capacity_clip(lon.fx_n, cap_x)  # C.6 limits
+    cap_y = c.peak * fz
+    fx, fy = friction_ellipse(fx, fy, cap_x, cap_y)  # C.7
+    return AxleForces(slip, fz, lon.drag_n, fx, fy, cap_y[0])
 
 
 def _derivatives(xt: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
     f = forces(xt, c, k)
-    return rigid_body(
-        xt, c, k, f.drag_n, f.fx_front_n, f.fy_front_n, f.fx_rear_n, f.fy_rear_n,
-        f.slip.dynamic_weight,
-    )  # fmt: skip
+    return rigid_body(xt, c, k, f.drag_n, f.fx_n, f.fy_n, f.slip.dynamic_weight)
 
 
 def derivatives(

@@ -16,6 +16,9 @@ Same state, control, API and integrator as `pia.dynamics.ode`. What changes (ref
 
 from __future__ import annotations
 
+import functools
+from typing import NamedTuple
+
 import numpy as np
 
 from pia.dynamics._bicycle import (
@@ -23,6 +26,8 @@ from pia.dynamics._bicycle import (
     BicycleDynamics,
     CarConstants,
     Controls,
+    axle_column,
+    capacity_clip,
     derivatives_api,
     longitudinal_forces,
     rigid_body,
@@ -40,39 +45,65 @@ def cornering_stiffness(tire: Pacejka) -> float:
 def linear_tire(
     alpha_rad: np.ndarray, fz_n: np.ndarray, tire: Pacejka, grip: np.ndarray
 ) -> np.ndarray:
-    """F_y = F_z grip (S_v + B C D (alpha + S_h)), clipped to +-D grip F_z. N.
+    """F_y = F_z grip (S_v + B C D (alpha + S_h)), clipped to +-D grip F_z, for one tyre. N."""
+    alpha_rad = np.asarray(alpha_rad, dtype=np.float64)
+    t = linear_columns((tire,), alpha_rad.ndim)
+    grip = np.asarray(grip, dtype=np.float64)
+    return linear_tires(alpha_rad[None], fz_n, t, grip, tire.D * grip)[0]
 
-    grip scales the whole linear law (the slope B C D holds D) as it scales D in C.4.
-    """
-    peak = (tire.D * fz_n) * grip
-    fy = (fz_n * grip) * (tire.Sv + cornering_stiffness(tire) * (alpha_rad + tire.Sh))
-    return np.minimum(np.maximum(fy, -peak), peak)
+
+class LinearColumns(NamedTuple):
+    """Per-axle (A, 1, ...) columns of the linear law: slope B C D, S_h, S_v, peak D."""
+
+    stiffness: np.ndarray
+    Sh: np.ndarray
+    Sv: np.ndarray
+    D: np.ndarray
+
+
+@functools.lru_cache(maxsize=256)
+def linear_columns(tires: tuple[Pacejka, ...], batch_ndim: int) -> LinearColumns:
+    shape = (len(tires),) + (1,) * batch_ndim
+    return LinearColumns(
+        *(
+            np.array(v, dtype=np.float64).reshape(shape)
+            for v in (
+                [cornering_stiffness(t) for t in tires],
+                [t.Sh for t in tires],
+                [t.Sv for t in tires],
+                [t.D for t in tires],
+            )
+        )
+    )
+
+
+def linear_tires(
+    alpha_rad: np.ndarray, fz_n: np.ndarray, t: LinearColumns, grip: np.ndarray, peak: np.ndarray
+) -> np.ndarray:
+    """Axle-stacked linear tyres: F_z grip (S_v + B C D (alpha + S_h)) clipped to +-peak F_z,
+    peak = D grip: grip scales the whole law as it scales D in C.4. N."""
+    fy = (fz_n * grip) * (t.Sv + t.stiffness * (alpha_rad + t.Sh))
+    cap = peak * fz_n
+    return np.minimum(np.maximum(fy, -cap), cap)
 
 
 def forces(xt: np.ndarray, c: Controls, k: CarConstants) -> AxleForces:
     """Axle forces of the simplified model at the field-first state xt (6, ...)."""
     vx = xt[3]
     slip = slip_angles(xt, c, k)  # C.2
-    shape = vx.shape
-    fz_f = np.full(shape, k.fz_front_static_n)  # C.3 static part only (F.9: no aero loads)
-    fz_r = np.full(shape, k.fz_rear_static_n)
-    fy_f = linear_tire(slip.alpha_front_rad, fz_f, k.tire_front, c.grip)
-    fy_r = linear_tire(slip.alpha_rear_rad, fz_r, k.tire_rear, c.grip)
+    # C.3 static part only (F.9: no aero loads)
+    fz = np.broadcast_to(axle_column((k.fz_front_static_n, k.fz_rear_static_n), vx.ndim),
+                         (2,) + vx.shape)  # fmt: skip
+    tyres = linear_columns((k.tire_front, k.tire_rear), vx.ndim)
+    fy = linear_tires(slip.alpha_rad, fz, tyres, c.grip, c.peak)
     lon = longitudinal_forces(vx, c, k)  # C.5, C.6
-    cap_xf = c.long_cap_front * fz_f
-    cap_xr = c.long_cap_rear * fz_r
-    fx_f = np.minimum(np.maximum(lon.fx_front_n, -cap_xf), cap_xf)
-    fx_r = np.minimum(np.maximum(lon.fx_rear_n, -cap_xr), cap_xr)
-    cap_yf = c.peak_front * fz_f
-    return AxleForces(slip, fz_f, fz_r, lon.drag_n, fx_f, fy_f, fx_r, fy_r, cap_yf)
+    fx = capacity_clip(lon.fx_n, c.long_cap * fz)  # C.6 limits, no C.7 coupling
+    return AxleForces(slip, fz, lon.drag_n, fx, fy, c.peak[0] * fz[0])
 
 
 def _derivatives(xt: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
     f = forces(xt, c, k)
-    return rigid_body(
-        xt, c, k, f.drag_n, f.fx_front_n, f.fy_front_n, f.fx_rear_n, f.fy_rear_n,
-        f.slip.dynamic_weight,
-    )  # fmt: skip
+    return rigid_body(xt, c, k, f.drag_n, f.fx_n, f.fy_n, f.slip.dynamic_weight)
 
 
 def derivatives(
