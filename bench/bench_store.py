@@ -99,20 +99,36 @@ def bench_append_ram(total: int, length: int):
     return episodes * length / (time.perf_counter() - t0), (ram_obs, ram_act, ram_rew)
 
 
-def bench_sampling(path: Path, ram, seconds: float) -> dict[str, float]:
-    ds = Dataset.open(path)
-    seq = SequenceSampler(ds, horizon=4)
-    rng = np.random.default_rng(1)
-    out = {}
-    out["seq_mmap_hot"], _ = _rate(lambda: seq.sample(rng, 1024), seconds)
-    for name in ("obs", "action", "reward"):  # drop the clean page-cache pages of the store
+def _drop_page_cache(path: Path) -> None:
+    """Evict the store's (clean, unmapped) pages so the next reads come from disk."""
+    for name in ("obs", "action", "reward"):
         fd = os.open(path / f"{name}.npy", os.O_RDONLY)
         os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
         os.close(fd)
+
+
+def _cold(path: Path, random_access: bool, n: int = 20) -> float:
+    _drop_page_cache(path)  # the writer closed (and synced) the files: pages are clean
+    seq = SequenceSampler(Dataset.open(path, random_access=random_access), horizon=4)
+    rng = np.random.default_rng(3)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        seq.sample(rng, 1024)
+    return n / (time.perf_counter() - t0)
+
+
+def bench_sampling(path: Path, ram, seconds: float) -> dict[str, float]:
+    out = {"seq_mmap_cold_random_advice": _cold(path, random_access=True)}
+    _drop_page_cache(path)
+    ds = Dataset.open(path)  # automatic advice: read-ahead on, the store fits in RAM
+    seq = SequenceSampler(ds, horizon=4)
+    rng = np.random.default_rng(1)
     t0, n = time.perf_counter(), 20
     for _ in range(n):
         seq.sample(rng, 1024)
     out["seq_mmap_cold_first20"] = n / (time.perf_counter() - t0)
+    out["seq_mmap_warming"], _ = _rate(lambda: seq.sample(rng, 1024), seconds)
+    out["seq_mmap_hot"], _ = _rate(lambda: seq.sample(rng, 1024), seconds)
     ram_ds = Dataset.open(path)
     ram_ds.obs, ram_ds.action, ram_ds.reward = ram  # same bytes, in RAM
     seq_ram = SequenceSampler(ram_ds, horizon=4)
@@ -167,7 +183,7 @@ def bench_50m(root: Path, seconds: float) -> dict[str, float]:
     make_sparse_store(path, 50_000_000, 5000)
     before = _memory_mib()
     t0 = time.perf_counter()
-    ds = Dataset.open(path)
+    ds = Dataset.open(path)  # 25.8 GB > half the RAM: MADV_RANDOM chosen automatically
     seq = SequenceSampler(ds, horizon=4)
     t_open = time.perf_counter() - t0
     rng = np.random.default_rng(2)
@@ -222,8 +238,10 @@ def main() -> None:
         for key, label in (
             ("seq_bare_numpy_ram", "bare numpy gather, RAM"),
             ("seq_ram", "SequenceSampler, RAM arrays"),
-            ("seq_mmap_hot", "SequenceSampler, mmap, page cache hot"),
-            ("seq_mmap_cold_first20", "SequenceSampler, mmap, cold (20 batches)"),
+            ("seq_mmap_cold_random_advice", "SequenceSampler, mmap MADV_RANDOM, cold: 20"),
+            ("seq_mmap_cold_first20", "SequenceSampler, mmap, cold: 20 batches"),
+            ("seq_mmap_warming", "SequenceSampler, mmap, next seconds"),
+            ("seq_mmap_hot", "SequenceSampler, mmap, then (hot)"),
             ("transition_n3_mmap_hot", "TransitionSampler n=3, mmap, hot"),
         ):
             print(f"  {label:42s} {s[key]:9.1f}  ({s[key] / ref:.2f}x sampler on RAM)")

@@ -38,11 +38,20 @@ class EpisodeTable:
         return EpisodeTable(*(getattr(self, n)[idx] for n in self.__dataclass_fields__))
 
 
-def _load_field(path: Path, spec, rows: int) -> np.ndarray:
+def _physical_memory_bytes() -> int:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return 0
+
+
+def _load_field(path: Path, spec, rows: int, random_access: bool | None) -> np.ndarray:
     """The first `rows` rows of a field file, memory-mapped read-only (never read whole).
 
-    The map is advised MADV_RANDOM: samplers touch scattered rows, and the default
-    read-ahead would pull ~128 KiB from disk per touched 4 KiB page of a cold store.
+    `random_access` (None: when the file exceeds half the physical memory) advises the map
+    MADV_RANDOM, switching read-ahead off. A store that fits the page cache warms up faster
+    with read-ahead; one larger than RAM would read ~128 KiB per 4 KiB page that a sampler
+    touches (reference/store.md, Benchmarks).
     """
     file = path / spec.file
     if not file.is_file():
@@ -63,7 +72,9 @@ def _load_field(path: Path, spec, rows: int) -> np.ndarray:
         return np.zeros((0, *spec.row_shape), dtype)
     with open(file, "rb") as f:
         mm = mmap.mmap(f.fileno(), need, access=mmap.ACCESS_READ)
-    if hasattr(mmap, "MADV_RANDOM"):
+    if random_access is None:
+        random_access = need > _physical_memory_bytes() // 2
+    if random_access and hasattr(mmap, "MADV_RANDOM"):
         mm.madvise(mmap.MADV_RANDOM)
     arr = np.ndarray((rows, *spec.row_shape), dtype, buffer=mm, offset=offset)
     arr.flags.writeable = False
@@ -75,13 +86,16 @@ class Dataset:
     memory-mapped; `episodes` is the EpisodeTable. refresh() picks up newly committed
     episodes of a dataset that is still being written (the online buffer)."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, random_access: bool | None = None):
         self.path = Path(path)
+        self.random_access = random_access
         self.refresh(force=True)
 
     @classmethod
-    def open(cls, path: str | Path) -> Dataset:
-        return cls(Path(path))
+    def open(cls, path: str | Path, random_access: bool | None = None) -> Dataset:
+        """Open and validate. random_access: MADV_RANDOM on the maps (None: automatic, on
+        for files larger than half the physical memory)."""
+        return cls(Path(path), random_access)
 
     def refresh(self, force: bool = False) -> bool:
         """Re-read the manifest; if it committed more (or `force`), re-map and re-validate.
@@ -91,7 +105,10 @@ class Dataset:
             return False
         if not force and meta != self.meta:
             raise ValueError(f"{self.path}: meta changed while open")
-        arrays = {s.name: _load_field(self.path, s, counts.rows(s.axis)) for s in field_table(meta)}
+        arrays = {
+            s.name: _load_field(self.path, s, counts.rows(s.axis), self.random_access)
+            for s in field_table(meta)
+        }
         table = EpisodeTable(
             *(
                 np.array(arrays[f"episode_{n}"])
