@@ -79,7 +79,7 @@ def breakdown(env: RacingVectorEnv, reps: int = 10) -> dict[str, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--track", default="stadium")
+    ap.add_argument("--track", default="oval")
     ap.add_argument("--tracks-dir", default=None)
     ap.add_argument("--dynamics", default="ode")
     ap.add_argument("--seconds", type=float, default=2.0)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 
 from pia.env.config import EnvConfig
 from pia.env.driver import DriverConfig, ReferenceDriver, drive
@@ -41,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     for k, t in enumerate(info["lap_times_s"], start=1):
         print(f"  lap {k}: {t:8.3f} s")
     best = info["best_lap_s"]
-    print(f"  best {best:.3f} s" if not math.isnan(best) else "  no lap completed")
+    print(f"  best {best:.3f} s" if best is not None else "  no lap completed")
     end = info["reason"] or "stopped after the laps"
     print(f"  end: {end}, {info['distance_m']:.0f} m in {info['episode_steps']} steps")
     return 0 if info["lap_count"] > 0 else 1

@@ -331,8 +331,8 @@ class RacingCore:
             "reason": REASONS[int(st.reason[i])],
             "lap_count": n_laps,
             "lap_times_s": [float(t) for t in times],
-            "last_lap_s": float(times[-1]) if n_laps else float("nan"),
-            "best_lap_s": float(st.best_lap_s[i]),
+            "last_lap_s": float(times[-1]) if n_laps else None,  # None (JSON null): no lap
+            "best_lap_s": float(st.best_lap_s[i]) if n_laps else None,
             "distance_m": float(st.distance_m[i]),
             "progress_m": float(st.su_m[i] - st.su_start_m[i]),
             "lap_progress": float(np.mod(st.s_m[i], self.length_m) / self.length_m),

@@ -41,6 +41,12 @@ class DriverConfig:
     """Throttle per m/s below the target speed."""
     brake_gain_per_mps: float = 0.25
     """Brake per m/s above the target speed."""
+    grip: float = 1.0
+    """Surface grip multiplier the driver assumes: scales the rear tyre capacities of its
+    traction limit (set it with `mu` for low-grip surfaces or another car), -."""
+    traction_margin: float = 0.8
+    """Traction control: the drive force is kept below this share of what the rear axle's
+    friction ellipse leaves after the cornering force (Appendix C.7), -."""
 
 
 class ReferenceDriver:
@@ -78,9 +84,36 @@ class ReferenceDriver:
         steer_deg = np.rad2deg(delta_rad) * p.steer_ratio
         v_target = self.target_speed(st.raceline_s_m + c.preview_s * v)
         err = v_target - v
-        throttle = np.clip(c.throttle_gain_per_mps * err, 0.0, 1.0)
+        throttle = np.minimum(
+            np.clip(c.throttle_gain_per_mps * err, 0.0, 1.0), self.traction_limit(tel, st.gear)
+        )
         brake = np.clip(-c.brake_gain_per_mps * err, 0.0, 1.0)
         return np.stack([steer_deg, 2.0 * throttle - 1.0, 2.0 * brake - 1.0], axis=-1)
+
+    def traction_limit(self, tel, gear: np.ndarray) -> np.ndarray:
+        """Largest throttle (N,) whose drive force fits in the rear friction ellipse
+        (Appendix C.3-C.7 estimates): F_x <= margin D_rx F_zr sqrt(1 - (F_yr / D_ry F_zr)^2),
+        F_yr = m a_y l_f / w_b the rear axle's share of the measured lateral acceleration.
+        Without it full throttle out of a slow corner spins the rear-drive car."""
+        p, c = self.params, self.cfg
+        fz_r = (
+            p.mass_kg * p.gravity_mps2 * p.lf_m / p.wheelbase_m
+            + 0.5
+            * (
+                p.air_density_kgpm3
+                * p.downforce_coeff
+                * p.ref_area_m2
+                * (1 - p.front_downforce_split)
+            )
+            * tel.vx_mps**2
+        )
+        fy_r = p.mass_kg * np.abs(tel.ay_g) * p.gravity_mps2 * p.lf_m / p.wheelbase_m
+        ky = np.minimum(fy_r / (c.grip * p.tire_rear.D * fz_r), 1.0)
+        fx_max = c.traction_margin * c.grip * p.long_capacity_rear * fz_r * np.sqrt(1.0 - ky**2)
+        ratio = np.asarray(p.gear_ratios)[np.clip(gear.astype(int), 1, 6) - 1] * p.final_drive
+        torque = np.interp(tel.rpm, p.torque_map_rpm, p.torque_map_nm)
+        f_full = np.maximum(torque * ratio / p.wheel_radius_m, 1.0)
+        return np.clip(fx_max / f_full, 0.0, 1.0)
 
     def act(self, core: RacingCore) -> np.ndarray:
         """Environment actions (N, 3) that move the held command towards `controls`."""

@@ -16,7 +16,7 @@ from pia.env.config import EnvConfig
 from pia.env.core import RacingCore
 from pia.env.observation import OBS_DIM
 
-DEFAULT_TRACK = "stadium"
+DEFAULT_TRACK = "oval"
 """Built-in analytic track used when none is given (pia.track.builtin_track_names())."""
 
 
