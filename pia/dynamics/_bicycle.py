@@ -352,17 +352,29 @@ def rigid_body(
     fyf, fyr = (fy_n[0], fy_n[1]) if w is None else (w * fy_n[0], w * fy_n[1])
     fxf = fx_n[0]
     # front axle force in the body frame (tyre frame rotated by delta)
-    front_x = fxf * c.cos_delta - fyf * c.sin_delta
-    front_y = fxf * c.sin_delta + fyf * c.cos_delta
+    front_x = fxf * c.cos_delta
+    front_x -= fyf * c.sin_delta
+    front_y = fxf * c.sin_delta
+    front_y += fyf * c.cos_delta
+    # rows are written in place (out=) to save a copy per row; same operation order
     xdot = np.empty(xt.shape)
     cos_psi, sin_psi = np.cos(psi), np.sin(psi)
-    xdot[0] = vx * cos_psi - vy * sin_psi
-    xdot[1] = vx * sin_psi + vy * cos_psi
+    np.multiply(vx, cos_psi, out=xdot[0])
+    xdot[0] -= vy * sin_psi
+    np.multiply(vx, sin_psi, out=xdot[1])
+    xdot[1] += vy * cos_psi
     xdot[2] = r
     inv_m = 1.0 / k.mass_kg
-    xdot[3] = (drag_n + fx_n[1] + front_x) * inv_m + vy * r
-    xdot[4] = (fyr + front_y) * inv_m - vx * r
-    xdot[5] = (front_y * k.lf_m - fyr * k.lr_m) * (1.0 / k.iz_kgm2)
+    np.add(drag_n, fx_n[1], out=xdot[3])
+    xdot[3] += front_x
+    xdot[3] *= inv_m
+    xdot[3] += vy * r
+    np.add(fyr, front_y, out=xdot[4])
+    xdot[4] *= inv_m
+    xdot[4] -= vx * r
+    np.multiply(front_y, k.lf_m, out=xdot[5])
+    xdot[5] -= fyr * k.lr_m
+    xdot[5] *= 1.0 / k.iz_kgm2
     if w is not None:
         r_kin = vx * c.r_kin_gain
         relax = (1.0 - w) * (1.0 / ls.kin_tau_s)
@@ -416,10 +428,18 @@ def field_last(xt: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.moveaxis(xt, 0, -1))
 
 
+def _single_car(x: np.ndarray, u: np.ndarray, grip) -> bool:
+    """True for one unbatched car (x (6,), u (4,), scalar grip): it runs as a batch of 1,
+    because the in-place row writes of `rigid_body` need array rows."""
+    return np.ndim(x) == 1 and np.ndim(u) == 1 and np.ndim(grip) == 0
+
+
 def derivatives_api(
     f: DerivativeFn, x: np.ndarray, u: np.ndarray, params: CarParams | None, grip
 ) -> np.ndarray:
     """Public `derivatives` of a variant: check inputs, prepare controls, evaluate f."""
+    if _single_car(x, u, grip):
+        return derivatives_api(f, np.asarray(x)[None], np.asarray(u)[None], params, grip)[0]
     xt, c, k = prepare(x, u, params, grip)
     return field_last(f(xt, c, k))
 
@@ -428,6 +448,8 @@ def step_api(
     f: DerivativeFn, x: np.ndarray, u: np.ndarray, params: CarParams | None, grip
 ) -> np.ndarray:
     """Public `step` of a variant: one control period from checked inputs."""
+    if _single_car(x, u, grip):
+        return step_api(f, np.asarray(x)[None], np.asarray(u)[None], params, grip)[0]
     xt, c, k = prepare(x, u, params, grip)
     return field_last(stop_guard(xt, rk4_period(f, xt, c, k)))
 

@@ -67,7 +67,8 @@ class TyreColumns(NamedTuple):
     E: np.ndarray
     Sh: np.ndarray
     Sv: np.ndarray
-    has_e: bool
+    e_rows: slice | None
+    """Rows (axles) with E != 0, None if none: the E term is computed only there."""
     has_sh: bool
     has_sv: bool
 
@@ -80,7 +81,14 @@ def tyre_columns(tires: tuple[Pacejka, ...], batch_ndim: int) -> TyreColumns:
         return np.array([getattr(t, name) for t in tires], dtype=np.float64).reshape(shape)
 
     E, Sh, Sv = col("E"), col("Sh"), col("Sv")
-    return TyreColumns(col("B"), col("C"), E, Sh, Sv, bool(E.any()), bool(Sh.any()), bool(Sv.any()))
+    nz = np.flatnonzero(E.ravel())
+    if nz.size == 0:
+        e_rows = None
+    elif nz.size == nz[-1] - nz[0] + 1:  # a contiguous run of axles
+        e_rows = slice(int(nz[0]), int(nz[-1]) + 1)
+    else:
+        e_rows = slice(None)
+    return TyreColumns(col("B"), col("C"), E, Sh, Sv, e_rows, bool(Sh.any()), bool(Sv.any()))
 
 
 def pacejka(alpha_rad: np.ndarray, t: TyreColumns, peak: np.ndarray) -> np.ndarray:
@@ -90,8 +98,9 @@ def pacejka(alpha_rad: np.ndarray, t: TyreColumns, peak: np.ndarray) -> np.ndarr
     for the rear E = -0.5). `peak` is D times the grip multiplier. Axle-stacked arrays.
     """
     phi = t.B * (alpha_rad + t.Sh) if t.has_sh else t.B * alpha_rad
-    if t.has_e:
-        phi = phi - t.E * (phi - np.arctan(phi))
+    if t.e_rows is not None:
+        p = phi[t.e_rows]
+        phi[t.e_rows] = p - t.E[t.e_rows] * (p - np.arctan(p))
     mf = peak * np.sin(t.C * np.arctan(phi))
     return mf + t.Sv if t.has_sv else mf
 
