@@ -84,19 +84,24 @@ def bench_append(root: Path, total: int, length: int, durable: bool) -> tuple[fl
 
 
 def bench_append_ram(total: int, length: int):
+    """Copy episodes into preallocated arrays: first pass (pages touched for the first time,
+    like filling a fresh replay buffer), then a second pass over the same memory (steady
+    state of a ring buffer)."""
     obs, action, reward = _episode_block(length)
     episodes = total // length
-    t0 = time.perf_counter()
     ram_obs = np.empty((episodes * (length + 1), OBS_DIM), np.float32)
     ram_act = np.empty((episodes * length, ACT_DIM), np.float32)
     ram_rew = np.empty(episodes * length, np.float32)
-    for i in range(episodes):
-        o, t = i * (length + 1), i * length
-        np.add(obs, np.float32(i), out=ram_obs[o : o + length + 1])
-        ram_act[t : t + length] = action
-        ram_rew[t : t + length] = reward
-    ram_obs[::4096].sum()  # touch: the allocation is lazy
-    return episodes * length / (time.perf_counter() - t0), (ram_obs, ram_act, ram_rew)
+    rates = []
+    for _ in range(2):
+        t0 = time.perf_counter()
+        for i in range(episodes):
+            o, t = i * (length + 1), i * length
+            np.add(obs, np.float32(i), out=ram_obs[o : o + length + 1])
+            ram_act[t : t + length] = action
+            ram_rew[t : t + length] = reward
+        rates.append(episodes * length / (time.perf_counter() - t0))
+    return rates, (ram_obs, ram_act, ram_rew)
 
 
 def _drop_page_cache(path: Path) -> None:
@@ -216,7 +221,7 @@ def main() -> None:
     N, L = args.transitions, args.episode_len
     print(f"store bench: {N:,} transitions, episodes of {L}, obs float32 x{OBS_DIM}, in {root}")
     try:
-        rate_ram, ram = bench_append_ram(N, L)
+        (rate_ram, rate_ram_touched), ram = bench_append_ram(N, L)
         rate_fast, path = bench_append(root, N, L, durable=False)
         gb = sum(os.path.getsize(p) for p in path.iterdir()) / 1e9
         # fsync per episode is bound by the disk; a fifth of the store shows its rate.
@@ -224,6 +229,10 @@ def main() -> None:
         rate_durable, durable_path = bench_append(root, n_durable, L, durable=True)
         shutil.rmtree(durable_path)
         print(f"append  in-RAM numpy (first touch incl.) {rate_ram / 1e6:8.2f} M transitions/s")
+        print(
+            f"append  in-RAM numpy (memory touched)    {rate_ram_touched / 1e6:8.2f} M "
+            f"transitions/s"
+        )
         print(
             f"append  store durable=False              {rate_fast / 1e6:8.2f} M transitions/s "
             f"({rate_fast / rate_ram:.2f}x RAM)  store size {gb:.2f} GB"
