@@ -194,3 +194,24 @@ def test_render_rgb_array(circle):
     img = env.render()
     assert img.shape == (480, 480, 3) and img.dtype == np.uint8
     assert img.std() > 5  # not a blank canvas
+
+
+def test_wheel_test_shortcut_equals_full_contains(stadium):
+    """Cars far inside skip track.contains: the wheel count must equal the full test."""
+    from pia.env.core import wheel_positions
+
+    n = 6
+    env = RacingVectorEnv(n, track=stadium, start="random")
+    env.reset(seed=5)
+    rng = np.random.default_rng(5)
+    checked_near = 0
+    for _ in range(50):
+        a = np.stack([rng.uniform(-1, 1, n), np.ones(n), -np.ones(n)], -1)
+        _, _, term, trunc, _ = env.step(a)
+        st = env.core.state
+        wheels = wheel_positions(st.tel.x_m, st.tel.y_m, st.tel.yaw_rad, F3.lf_m, F3.lr_m, 1.55)
+        full = (~stadium.contains(wheels, st.s_m)).sum(axis=1)
+        live = (st.reason == 0) | term | trunc  # cars observed this step, crashes included
+        np.testing.assert_array_equal(st.wheels_out[live], full[live])
+        checked_near += int((full[live] > 0).sum())
+    assert checked_near > 0  # the scenario did bring wheels over a border

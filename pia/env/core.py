@@ -22,6 +22,9 @@ from pia.env.config import REASONS, EnvConfig
 from pia.env.speed_profile import reference_speed
 from pia.params import F3, CarParams
 
+WHEEL_TEST_MARGIN_M = 3.0
+"""Cars whose centre is further than this inside both borders skip the wheel test: 1.83 m
+of wheel reach (Table 3 l_f, track width) + 1.17 m for border-width changes along s."""
 MAX_LAPS = 128
 """Lap-time slots kept per car (600 s episodes of >= 5 s laps); count and best go beyond."""
 
@@ -294,7 +297,7 @@ class RacingCore:
         wheels = wheel_positions(
             tel.x_m, tel.y_m, tel.yaw_rad, p.lf_m, p.lr_m, self.cfg.track_width_m
         )
-        out = (~self.track.contains(wheels, s_new)).sum(axis=1)  # (K,)
+        out = self._wheels_out(wheels, s_new, np.asarray(proj.center_offset_m, float))
         st.wheels_out[idx], st.raceline_s_m[idx], st.gap_m[idx] = out, rl_s, gap
         st.frame[idx] = ob.frame_values(
             tel.speed_mps, gap, tel.force_feedback, tel.rpm, tel.ay_g, tel.ax_g, tel.gear,
@@ -309,6 +312,24 @@ class RacingCore:
         if not first:  # automatic gearbox for the next step (pia.dynamics.gearbox)
             st.gear[idx] = shift(st.gear[idx], tel.rpm, throttle=control[:, 1])
         return reward(tel.speed_mps, gap, self.cfg.reward_alpha_per_m)
+
+    def _wheels_out(self, wheels: np.ndarray, s_m: np.ndarray, offset_m: np.ndarray) -> np.ndarray:
+        """Wheels outside the borders (K,) for wheel positions (K, 4, 2).
+
+        Only cars whose centre is within WHEEL_TEST_MARGIN_M of a border are tested with
+        `track.contains`: a wheel is at most hypot(l_f, tw/2) = 1.83 m from the CoG and the
+        signed distance to the centerline changes by at most the distance moved, so a car
+        further inside has all four wheels on the track (same answer, 4 projections fewer).
+        """
+        widths_at = getattr(self.track, "widths_at", None)
+        if widths_at is None:
+            return (~self.track.contains(wheels, s_m)).sum(axis=1)
+        wl, wr = widths_at(s_m)
+        near = (offset_m > wl - WHEEL_TEST_MARGIN_M) | (offset_m < -wr + WHEEL_TEST_MARGIN_M)
+        out = np.zeros(len(s_m), dtype=np.int64)
+        if near.any():
+            out[near] = (~self.track.contains(wheels[near], s_m[near])).sum(axis=1)
+        return out
 
     def _store_telemetry(self, idx: np.ndarray | slice, tel: Telemetry) -> None:
         """Keep the latest telemetry of every car (rows `idx` updated)."""

@@ -1,0 +1,73 @@
+"""The reference driver laps tracks with the ODE, batched and with exploration noise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pia.dynamics.registry import make_dynamics
+from pia.env.config import EnvConfig
+from pia.env.core import RacingCore
+from pia.env.driver import DriverConfig, ReferenceDriver, drive
+from pia.env.speed_profile import cornering_speed
+from pia.params import F3
+from pia.track import builtin_track_names, circle_track, load_track
+
+
+def test_driver_laps_a_circle_within_physical_bounds():
+    track = circle_track(60.0, 12.0)
+    core = RacingCore(track, make_dynamics("ode"), 1, EnvConfig())
+    driver = ReferenceDriver(track)
+    info = drive(core, driver.act, 3000, max_laps=2)[0]
+    assert info["reason"] == "" and info["lap_count"] == 2
+    r_line = float(np.mean(np.hypot(*np.asarray(track.raceline.xy).T)))
+    # the flying lap is no faster than the best tyre (rear D = 1.69) could corner, and
+    # within 25 % of a conservative mu = 1.0 point mass with downforce (Appendix C.3)
+    v_fast = cornering_speed(np.array([1 / r_line]), F3.tire_rear.D, 200.0)[0]
+    v_slow = cornering_speed(np.array([1 / r_line]), 1.0, 200.0)[0]
+    lap_s = info["lap_times_s"][1]
+    assert 2 * np.pi * r_line / v_fast < lap_s < 1.25 * 2 * np.pi * r_line / v_slow
+    assert info["lap_times_s"][0] > lap_s  # standing start
+
+
+def test_driver_is_batched_and_noise_is_seeded():
+    track = circle_track(80.0, 12.0)
+    core = RacingCore(track, make_dynamics("ode"), 3, EnvConfig())
+    driver = ReferenceDriver(track)
+    core.reset()
+    for _ in range(50):
+        core.step(driver.act(core))
+    s = core.state
+    np.testing.assert_array_equal(s.obs[0], s.obs[1])  # same start, same driver: identical
+    a1 = driver.act_noisy(core, np.random.default_rng(5), 0.2)
+    a2 = driver.act_noisy(core, np.random.default_rng(5), 0.2)
+    np.testing.assert_array_equal(a1, a2)
+    assert np.all(np.abs(a1) <= 1.0) and not np.array_equal(a1, driver.act(core))
+    rng = np.random.default_rng(0)
+    infos = drive(core, lambda c: driver.act_noisy(c, rng, 0.1), 200)
+    assert all(np.isfinite(i["distance_m"]) for i in infos)
+
+
+def test_lower_mu_drives_slower():
+    track = circle_track(80.0, 12.0)
+    fast = ReferenceDriver(track).v_ref_mps.mean()
+    slow = ReferenceDriver(track, DriverConfig(mu=0.8)).v_ref_mps.mean()
+    assert slow < fast
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", builtin_track_names())
+def test_driver_laps_every_builtin_track(name):
+    track = load_track(name)
+    core = RacingCore(track, make_dynamics("ode"), 1, EnvConfig())
+    info = drive(core, ReferenceDriver(track).act, 15000, max_laps=1)[0]
+    assert info["lap_count"] == 1, f"{name}: {info['reason']} at {info['progress_m']:.0f} m"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("code", ["IND", "RBR", "SIL", "BRN", "MNZ"])
+def test_driver_laps_real_circuits(code, real_tracks_dir):
+    track = load_track(code, tracks_dir=real_tracks_dir)
+    core = RacingCore(track, make_dynamics("ode"), 1, EnvConfig())
+    info = drive(core, ReferenceDriver(track).act, 15000, max_laps=1)[0]
+    assert info["lap_count"] == 1, f"{code}: {info['reason']} at {info['progress_m']:.0f} m"
