@@ -84,6 +84,16 @@ def test_step_api_equals_add_episode_and_hides_open_episode(tmp_path):
     assert Dataset.open(tmp_path / "live").num_episodes == 1
 
 
+def test_random_access_advice_reads_the_same_and_stale_temp_files_are_removed(tmp_path):
+    path = write(tmp_path / "d", LENGTHS)
+    a, b = Dataset.open(path, random_access=True), Dataset.open(path, random_access=False)
+    np.testing.assert_array_equal(a.obs, b.obs)
+    (path / ".manifest.abc.tmp").write_text("{")  # as a crash mid-commit leaves it
+    with DatasetWriter(path, meta()):
+        pass
+    assert not list(path.glob(".manifest.*"))
+
+
 def test_one_writer_at_a_time(tmp_path):
     with DatasetWriter(tmp_path / "d", meta()):
         with pytest.raises(RuntimeError, match="another DatasetWriter"):

@@ -154,6 +154,8 @@ class DatasetWriter:
             "transition": chunk_transitions,
             "episode": chunk_episodes,
         }
+        for stale in self.path.glob(".manifest.*.tmp"):  # left by a crash mid-commit
+            stale.unlink()
         exists = (self.path / MANIFEST).is_file()
         if exists:
             old, self.counts, self.commit = read_manifest(self.path)
@@ -166,11 +168,7 @@ class DatasetWriter:
                 )
         else:
             ours = {s.file for s in specs} | {LOCK}
-            strangers = sorted(
-                p.name
-                for p in self.path.iterdir()
-                if p.name not in ours and not p.name.startswith(".manifest.")
-            )
+            strangers = sorted(p.name for p in self.path.iterdir() if p.name not in ours)
             if strangers:
                 raise ValueError(
                     f"{self.path}: has no {MANIFEST} but holds other files "
