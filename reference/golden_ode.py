@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from pia.dynamics import ode, ode_simplified
-from pia.dynamics._bicycle import LOW_SPEED, STATE_FIELDS
+from pia.dynamics._car import LOW_SPEED, STATE_FIELDS
 from pia.dynamics._scenarios import (
     FIELD_ATOL,
     GOLDEN_RTOL,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -53,12 +55,14 @@ def test_upshift_point_is_past_the_wheel_force_crossover():
     assert np.all(t_next * ratios[1:] >= 0.99 * t_now)
 
 
-def test_full_throttle_run_goes_through_every_gear_once():
-    x, gear = np.zeros((1, 6)), np.ones(1, dtype=np.int64)
-    history = []
-    for _ in range(1250):
-        gear = gearbox.shift(gear, ode.engine_rpm(x[:, 3], gear), np.ones(1))
-        x = ode.step(x, np.array([[0.0, 1.0, 0.0, gear[0]]]))
-        history.append(int(gear[0]))
-    changes = [g for i, g in enumerate(history) if i == 0 or g != history[i - 1]]
+def test_golden_acceleration_run_is_the_shift_rule_through_every_gear():
+    # the golden full-throttle run (reference/golden_ode.py) records the gear the rule chose
+    path = Path(__file__).resolve().parents[1] / "golden" / "ode" / "ode" / "acceleration.npz"
+    with np.load(path, allow_pickle=False) as z:
+        states, controls = z["states"], z["controls"]
+    gears = controls[:, 0, 3].astype(np.int64)
+    changes = [int(g) for i, g in enumerate(gears) if i == 0 or g != gears[i - 1]]
     assert changes == [1, 2, 3, 4, 5, 6]
+    # and every recorded gear is what shift() gives from the previous gear and the state
+    rpm = ode.engine_rpm(states[1:-1, 0, 3], gears[:-1])
+    np.testing.assert_array_equal(gearbox.shift(gears[:-1], rpm, controls[1:, 0, 1]), gears[1:])

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pia.dynamics import ode, ode_simplified
-from pia.dynamics._bicycle import LOW_SPEED
+from pia.dynamics._car import LOW_SPEED
 from pia.dynamics.registry import make_dynamics
 from pia.params import F3, SURFACE_GRIP
 
@@ -226,7 +226,8 @@ def test_rpm_follows_c5():
 
 
 def test_torque_lookup_equals_linear_interpolation_of_table5():
-    from pia.dynamics._bicycle import car_constants, engine_torque
+    from pia.dynamics._bicycle import engine_torque
+    from pia.dynamics._car import car_constants
 
     rpm = np.linspace(0.0, 7500.0, 3001)
     want = np.interp(rpm, F3.torque_map_rpm, F3.torque_map_nm)

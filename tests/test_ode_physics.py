@@ -28,7 +28,7 @@ def full_throttle_run(model, seconds: float) -> tuple[np.ndarray, float]:
 
 @pytest.fixture(scope="module")
 def launch():
-    return full_throttle_run(ode, 70.0)
+    return full_throttle_run(ode, 40.0)  # top speed settles to < 0.01 m/s per s by 40 s
 
 
 def test_zero_to_100_kmh(launch):

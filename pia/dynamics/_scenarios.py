@@ -198,7 +198,7 @@ def replay(model: ModuleType, states: np.ndarray, controls: np.ndarray, grip: np
 def trajectory_mismatch(expected: np.ndarray, actual: np.ndarray, label: str) -> str | None:
     """None if actual (T+1, N, 6) matches expected within FIELD_ATOL + GOLDEN_RTOL |expected|,
     else a message naming the first bad step, car and field and the worst difference."""
-    from pia.dynamics._bicycle import STATE_FIELDS
+    from pia.dynamics._car import STATE_FIELDS
 
     if expected.shape != actual.shape:
         return f"{label}: shape {actual.shape} != golden {expected.shape}"

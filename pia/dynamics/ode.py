@@ -17,15 +17,9 @@ from typing import NamedTuple
 import numpy as np
 
 from pia.dynamics._bicycle import (
-    LOW_SPEED,
-    RPM_PER_RADPS,
     AxleForces,
     BicycleDynamics,
-    CarConstants,
-    Controls,
-    axle_column,
     capacity_clip,
-    car_constants,
     derivatives_api,
     longitudinal_forces,
     rigid_body,
@@ -33,6 +27,14 @@ from pia.dynamics._bicycle import (
     step_api,
 )
 from pia.dynamics._bicycle import engine_rpm as _engine_rpm
+from pia.dynamics._car import (
+    LOW_SPEED,
+    RPM_PER_RADPS,
+    CarConstants,
+    Controls,
+    axle_column,
+    car_constants,
+)
 from pia.params import F3, CarParams, Pacejka
 
 

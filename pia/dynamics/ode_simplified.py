@@ -24,9 +24,6 @@ import numpy as np
 from pia.dynamics._bicycle import (
     AxleForces,
     BicycleDynamics,
-    CarConstants,
-    Controls,
-    axle_column,
     capacity_clip,
     derivatives_api,
     longitudinal_forces,
@@ -34,6 +31,7 @@ from pia.dynamics._bicycle import (
     slip_angles,
     step_api,
 )
+from pia.dynamics._car import CarConstants, Controls, axle_column
 from pia.params import CarParams, Pacejka
 
 
