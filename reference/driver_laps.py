@@ -1,10 +1,12 @@
 """Regenerate the reference-driver lap-time table of reference/env.md.
 
 Drives the reference driver (default DriverConfig) with the chosen dynamics on every
-built-in track and, with a track database, on every real circuit it can load; prints a
-markdown table (standing first lap, best flying lap, the paper's AC lap time where the
-circuit is one of its test tracks). `--write` replaces the table between the markers in
-reference/env.md; without it nothing is written.
+built-in track and, with a track database, on the paper's circuits (its codes; `--all` adds
+every other TUMFTM circuit); prints a markdown table of one flying lap per track (start
+"flying": at the line at the reference speed) beside the paper's AC lap time where the
+circuit is one of its test tracks. `--write` replaces the table between the markers in
+reference/env.md; without it nothing is written. `--only` runs some labels (a partial run
+is printed, not written).
 
     python reference/driver_laps.py --tracks-dir ../shared/tracks [--dynamics ode] [--write]
 """
@@ -32,9 +34,9 @@ BEGIN, END = "<!-- driver-laps:begin -->", "<!-- driver-laps:end -->"
 DOC = Path(__file__).with_name("env.md")
 
 
-def track_list(tracks_dir: str | None) -> list[tuple[str, str]]:
-    """(label, load name) of the built-in tracks, then the paper codes, then the other real
-    circuits of the database (each circuit once)."""
+def track_list(tracks_dir: str | None, all_tumftm: bool) -> list[tuple[str, str]]:
+    """(label, load name) of the built-in tracks, then the paper codes, then (all_tumftm)
+    the other real circuits of the database; duplicates are dropped when run."""
     from pia.track import builtin_track_names
 
     out = [(n, n) for n in builtin_track_names()]
@@ -48,43 +50,45 @@ def track_list(tracks_dir: str | None) -> list[tuple[str, str]]:
         codes = list(PAPER_AC_LAP_S)
     for code in dict.fromkeys(codes):
         out.append((code, code))
-    centerlines = Path(tracks_dir) / "centerlines"
-    for csv in sorted(centerlines.glob("*.csv")):
-        out.append((csv.stem, csv.stem))
+    if all_tumftm:
+        for csv in sorted((Path(tracks_dir) / "centerlines").glob("*.csv")):
+            out.append((csv.stem, csv.stem))
     return out
 
 
-def run_one(name: str, tracks_dir: str | None, dynamics: str, laps: int, mu: float) -> dict:
+def run_one(name: str, tracks_dir: str | None, dynamics: str, mu: float) -> dict:
     t0 = time.perf_counter()
-    core = make_core(1, name, dynamics, tracks_dir)
+    core = make_core(1, name, dynamics, tracks_dir, start="flying")
     driver = ReferenceDriver(core.track, DriverConfig(mu=mu))
-    info = drive(core, driver.act, core.cfg.max_episode_steps, max_laps=laps)[0]
+    info = drive(core, driver.act, core.cfg.max_episode_steps, max_laps=1)[0]
     times = info["lap_times_s"]
     return {
         "track": core.track.name,
         "length_m": core.length_m,
-        "lap1_s": times[0] if times else math.nan,
-        "best_flying_s": min(times[1:]) if len(times) > 1 else math.nan,
-        "laps": len(times),
-        "reason": info["reason"] or "ok",
+        "flying_s": times[0] if times else math.nan,
+        "reason": info["reason"] or "lap",
+        "progress_m": info["progress_m"],
         "wall_s": time.perf_counter() - t0,
     }
 
 
 def table(rows: list[tuple[str, dict]], dynamics: str) -> str:
     head = (
-        "| track | circuit | length (m) | lap 1, standing (s) | best flying lap (s) | "
-        "avg speed (km/h) | paper AC best (s) | end |\n|---|---|---|---|---|---|---|---|"
+        "| track | circuit | length (m) | flying lap (s) | avg speed (km/h) | "
+        "paper AC best (s) | result |\n|---|---|---|---|---|---|---|"
     )
     lines = [head]
     for label, r in rows:
-        best = r["best_flying_s"]
-        vavg = 3.6 * r["length_m"] / best if not math.isnan(best) else math.nan
+        lap = r["flying_s"]
+        vavg = 3.6 * r["length_m"] / lap if not math.isnan(lap) else math.nan
         paper = PAPER_AC_LAP_S.get(label)
         paper_txt = f"~{paper:.0f}" if paper else ""
+        result = r["reason"]
+        if result != "lap":
+            result += f" at {r['progress_m']:.0f} m"
         lines.append(
-            f"| {label} | {r['track']} | {r['length_m']:.0f} | {r['lap1_s']:.2f} | {best:.2f} "
-            f"| {vavg:.0f} | {paper_txt} | {r['reason']} |"
+            f"| {label} | {r['track']} | {r['length_m']:.0f} | {lap:.2f} | {vavg:.0f} "
+            f"| {paper_txt} | {result} |"
         )
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d")
     lines.append(
@@ -99,18 +103,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tracks-dir", default=None)
     ap.add_argument("--dynamics", default="ode")
-    ap.add_argument("--laps", type=int, default=2, help="timed laps per track (>= 2)")
+    ap.add_argument("--all", action="store_true", help="every TUMFTM circuit too")
     ap.add_argument("--mu", type=float, default=DriverConfig.mu)
     ap.add_argument("--only", nargs="*", default=None, help="labels to run (default all)")
     ap.add_argument("--write", action="store_true", help="replace the table in env.md")
     args = ap.parse_args()
     rows = []
     done_tracks = set()
-    for label, name in track_list(args.tracks_dir):
+    for label, name in track_list(args.tracks_dir, args.all):
         if args.only and label not in args.only:
             continue
         try:
-            r = run_one(name, args.tracks_dir, args.dynamics, args.laps, args.mu)
+            r = run_one(name, args.tracks_dir, args.dynamics, args.mu)
         except (ValueError, FileNotFoundError) as e:
             print(f"# skip {label}: {e}")
             continue
@@ -118,11 +122,11 @@ def main() -> None:
             continue
         done_tracks.add(r["track"])
         rows.append((label, r))
-        print(f"# {label:14s} {r['track']:24s} best {r['best_flying_s']:8.2f} s "
+        print(f"# {label:14s} {r['track']:24s} lap {r['flying_s']:8.2f} s "
               f"({r['reason']}, {r['wall_s']:.0f} s wall)", flush=True)  # fmt: skip
     text = table(rows, args.dynamics)
     print(text)
-    if args.write:
+    if args.write and not args.only:
         doc = DOC.read_text()
         if BEGIN not in doc or END not in doc:
             raise SystemExit(f"markers {BEGIN} / {END} not found in {DOC}")

@@ -14,7 +14,7 @@ LOW_SPEED_RULES: dict[str, tuple[float, float]] = {
 """Low-speed termination (threshold m/s, duration s): the paper's "< 5 km/h for > 2 s"
 (Appendix B.3, E) or ACGym code's 1 m/s for 10 s (TERMINAL_LIMIT_PROGRESS_SPEED/JUDGE_TIMEOUT)."""
 
-START_MODES = ("line", "random")
+START_MODES = ("line", "flying", "random")
 
 REASONS = ("", "crash", "low_speed", "time_limit")
 """Episode end reasons ('' while running), coded 0..3 in the core's state."""
@@ -44,8 +44,9 @@ class EnvConfig:
     max_episode_steps: int = 15000
     """Truncation: 600 s at 25 Hz (ACGym max_episode_py_time * 25)."""
     start: str = "line"
-    """'line': on the racing line at the start line, at rest. 'random': a seeded random point
-    on the racing line at a feasible speed (data generation)."""
+    """'line': on the racing line at the start line, at rest. 'flying': the same place at
+    the reference-profile speed (lap 1 is a flying lap: evaluation, lap-time tables).
+    'random': a seeded random point on the racing line at a feasible speed (data generation)."""
     random_start_speed_frac: tuple[float, float] = (0.4, 0.8)
     """'random' start: speed drawn uniformly in this fraction of the reference speed profile."""
     actions: ActionConfig = field(default_factory=ActionConfig)

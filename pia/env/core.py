@@ -152,19 +152,24 @@ class RacingCore:
         h0, h1 = self._rl_heading[i], self._rl_heading[(i + 1) % m]
         return np.stack([x, y], axis=-1), h0 + f * np.angle(np.exp(1j * (h1 - h0)))
 
+    def _vref(self, rl_s_m: np.ndarray) -> np.ndarray:
+        """Feasible speed (K,) at racing-line arclengths: the mu = 1.0 reference profile."""
+        return np.interp(rl_s_m, self._rl_s, self._rl_vref, period=self._rl_len)
+
     def start_poses(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Start xy (K, 2), yaw (K,), speed (K,) of cars `idx` (cfg.start)."""
         k = len(idx)
-        if self.cfg.start == "line":
+        if self.cfg.start in ("line", "flying"):
             line = self.track.project(np.asarray(self.track.start_xy, float)[None], None)
             rl_s = np.repeat(line.raceline_s_m, k)
             speed = np.zeros(k)
+            if self.cfg.start == "flying":
+                speed = self._vref(rl_s)
         else:
             u = np.array([self.rngs[i].random(2) for i in idx]).reshape(k, 2)  # (K, 2)
             rl_s = u[:, 0] * self._rl_len
             lo, hi = self.cfg.random_start_speed_frac
-            vref = np.interp(rl_s, self._rl_s, self._rl_vref, period=self._rl_len)
-            speed = (lo + (hi - lo) * u[:, 1]) * vref
+            speed = (lo + (hi - lo) * u[:, 1]) * self._vref(rl_s)
         xy, yaw = self._raceline_pose(rl_s)
         return xy, yaw, speed
 
@@ -189,7 +194,7 @@ class RacingCore:
         st.gear[idx] = self.start_gear(speed)
         proj = self.track.project(xy, None)
         s0 = np.asarray(proj.s_m, float)
-        if self.cfg.start == "line":  # lap 1 is timed from t = 0 at the line
+        if self.cfg.start in ("line", "flying"):  # lap 1 is timed from t = 0 at the line
             su = laps.wrap_delta(s0, self.length_m)
             st.next_line_m[idx] = self.length_m
             st.timing[idx] = True
