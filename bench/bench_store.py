@@ -3,7 +3,8 @@
 
 1. Append rate: DatasetWriter (fsync per episode, and durable=False) vs copying into a
    preallocated in-RAM NumPy array, for a 5M-transition store (obs float32 (N, 125): 2.5 GB).
-2. Sampling rate: batches/s of 1024 sequences of length 4 (SequenceSampler, horizon 4) from
+2. Sampling rate: batches/s of 1024 sequences of length 4 (SequenceSampler, horizon H = 3 of
+   Table 18: 4 observations, 3 actions) from
    the memory-mapped store (page cache hot, and cold after posix_fadvise DONTNEED) vs the same
    sampler over in-RAM arrays and a bare NumPy gather; TransitionSampler (n=3) too.
 3. A 50M-transition store (Table 18 capacity, 25.8 GB on disk if dense) opened and sampled:
@@ -30,6 +31,7 @@ from pia.store import Dataset, DatasetMeta, DatasetWriter, SequenceSampler, Tran
 from pia.store.schema import Counts, field_table, npy_header, write_manifest
 
 OBS_DIM, ACT_DIM = 125, 3
+HORIZON = 3  # Table 18: sequences of H + 1 = 4 observations
 
 
 def _meta(track: str) -> DatasetMeta:
@@ -114,7 +116,7 @@ def _drop_page_cache(path: Path) -> None:
 
 def _cold(path: Path, random_access: bool, n: int = 20) -> float:
     _drop_page_cache(path)  # the writer closed (and synced) the files: pages are clean
-    seq = SequenceSampler(Dataset.open(path, random_access=random_access), horizon=4)
+    seq = SequenceSampler(Dataset.open(path, random_access=random_access), horizon=HORIZON)
     rng = np.random.default_rng(3)
     t0 = time.perf_counter()
     for _ in range(n):
@@ -126,7 +128,7 @@ def bench_sampling(path: Path, ram, seconds: float) -> dict[str, float]:
     out = {"seq_mmap_cold_random_advice": _cold(path, random_access=True)}
     _drop_page_cache(path)
     ds = Dataset.open(path)  # automatic advice: read-ahead on, the store fits in RAM
-    seq = SequenceSampler(ds, horizon=4)
+    seq = SequenceSampler(ds, horizon=HORIZON)
     rng = np.random.default_rng(1)
     t0, n = time.perf_counter(), 20
     for _ in range(n):
@@ -136,16 +138,16 @@ def bench_sampling(path: Path, ram, seconds: float) -> dict[str, float]:
     out["seq_mmap_hot"], _ = _rate(lambda: seq.sample(rng, 1024), seconds)
     ram_ds = Dataset.open(path)
     ram_ds.obs, ram_ds.action, ram_ds.reward = ram  # same bytes, in RAM
-    seq_ram = SequenceSampler(ram_ds, horizon=4)
+    seq_ram = SequenceSampler(ram_ds, horizon=HORIZON)
     out["seq_ram"], _ = _rate(lambda: seq_ram.sample(rng, 1024), seconds)
     starts = ram_ds.episodes.obs_start
     length = int(ram_ds.episodes.length[0])
 
     def bare():  # the floor: one fancy-index gather per field, no episode bookkeeping
         e = rng.integers(0, len(starts), 1024)
-        t = rng.integers(0, length - 3, 1024)
-        o = (starts[e] + t)[:, None] + np.arange(5)
-        a = (e * length + t)[:, None] + np.arange(4)
+        t = rng.integers(0, length - HORIZON + 1, 1024)
+        o = (starts[e] + t)[:, None] + np.arange(HORIZON + 1)
+        a = (e * length + t)[:, None] + np.arange(HORIZON)
         return ram[0][o], ram[1][a], ram[2][a]
 
     out["seq_bare_numpy_ram"], _ = _rate(bare, seconds)
@@ -189,7 +191,7 @@ def bench_50m(root: Path, seconds: float) -> dict[str, float]:
     before = _memory_mib()
     t0 = time.perf_counter()
     ds = Dataset.open(path)  # 25.8 GB > half the RAM: MADV_RANDOM chosen automatically
-    seq = SequenceSampler(ds, horizon=4)
+    seq = SequenceSampler(ds, horizon=HORIZON)
     t_open = time.perf_counter() - t0
     rng = np.random.default_rng(2)
     rate, n = _rate(lambda: seq.sample(rng, 1024), seconds)
@@ -243,7 +245,7 @@ def main() -> None:
         )
         s = bench_sampling(path, ram, args.seconds)
         ref = s["seq_ram"]
-        print("sample  1024 sequences of H=4 (obs (1024, 5, 125)), batches/s:")
+        print(f"sample  1024 sequences, H={HORIZON} (obs (1024, {HORIZON + 1}, 125)), batches/s:")
         for key, label in (
             ("seq_bare_numpy_ram", "bare numpy gather, RAM"),
             ("seq_ram", "SequenceSampler, RAM arrays"),
