@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import functools
 import math
+import multiprocessing
 import platform
 import re
 import time
@@ -72,6 +74,18 @@ def run_one(name: str, tracks_dir: str | None, dynamics: str, mu: float) -> dict
     }
 
 
+def _run_labelled(item: tuple[str, str], args: argparse.Namespace) -> tuple[str, dict | None]:
+    label, name = item
+    try:
+        r = run_one(name, args.tracks_dir, args.dynamics, args.mu)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"# skip {label}: {e}", flush=True)
+        return label, None
+    print(f"# {label:14s} {r['track']:24s} lap {r['flying_s']:8.2f} s "
+          f"({r['reason']}, {r['wall_s']:.0f} s wall)", flush=True)  # fmt: skip
+    return label, r
+
+
 def table(rows: list[tuple[str, dict]], dynamics: str) -> str:
     head = (
         "| track | circuit | length (m) | flying lap (s) | avg speed (km/h) | "
@@ -104,26 +118,25 @@ def main() -> None:
     ap.add_argument("--tracks-dir", default=None)
     ap.add_argument("--dynamics", default="ode")
     ap.add_argument("--all", action="store_true", help="every TUMFTM circuit too")
+    ap.add_argument("--jobs", type=int, default=2, help="parallel processes")
     ap.add_argument("--mu", type=float, default=DriverConfig.mu)
     ap.add_argument("--only", nargs="*", default=None, help="labels to run (default all)")
     ap.add_argument("--write", action="store_true", help="replace the table in env.md")
     args = ap.parse_args()
+    todo = [
+        (label, name) for label, name in track_list(args.tracks_dir, args.all)
+        if not args.only or label in args.only
+    ]  # fmt: skip
+    job = functools.partial(_run_labelled, args=args)
+    with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+        results = pool.map(job, todo, chunksize=1)
     rows = []
     done_tracks = set()
-    for label, name in track_list(args.tracks_dir, args.all):
-        if args.only and label not in args.only:
-            continue
-        try:
-            r = run_one(name, args.tracks_dir, args.dynamics, args.mu)
-        except (ValueError, FileNotFoundError) as e:
-            print(f"# skip {label}: {e}")
-            continue
-        if r["track"] in done_tracks:
+    for label, r in results:
+        if r is None or r["track"] in done_tracks:  # skipped, or a code for the same circuit
             continue
         done_tracks.add(r["track"])
         rows.append((label, r))
-        print(f"# {label:14s} {r['track']:24s} lap {r['flying_s']:8.2f} s "
-              f"({r['reason']}, {r['wall_s']:.0f} s wall)", flush=True)  # fmt: skip
     text = table(rows, args.dynamics)
     print(text)
     if args.write and not args.only:

@@ -215,3 +215,23 @@ def test_wheel_test_shortcut_equals_full_contains(stadium):
         np.testing.assert_array_equal(st.wheels_out[live], full[live])
         checked_near += int((full[live] > 0).sum())
     assert checked_near > 0  # the scenario did bring wheels over a border
+
+
+def test_ode_crash_and_low_speed_scenarios(circle):
+    # full right lock at full throttle on an anticlockwise circle: off the outside
+    env = RacingEnv(track=circle, relative_actions=False)
+    env.reset(seed=0)
+    for _ in range(400):
+        obs, r, term, trunc, info = env.step(np.array([-1.0, 1.0, -1.0]))
+        if term or trunc:
+            break
+    assert term and info["reason"] == "crash" and info["wheels_out"] >= 3 and obs[25] == 1.0
+    # brake held from rest: armed after the 5 s grace, ended after 2 more seconds
+    env = RacingEnv(track=circle, relative_actions=False)
+    env.reset(seed=0)
+    steps = 0
+    for steps in range(1, 400):
+        _, _, term, trunc, info = env.step(np.array([0.0, -1.0, 1.0]))
+        if term or trunc:
+            break
+    assert term and info["reason"] == "low_speed" and steps == 125 + 51

@@ -88,8 +88,9 @@ class RacingEnv(gymnasium.Env):
 
     Reward: r = v_kmh (1 - alpha |gap|) / 300, alpha = 1/12 per m (ACGym), unclipped.
 
-    Start: on the racing line at the start line, at rest (`start="line"`), or at a seeded
-    random point on the racing line at a feasible speed (`start="random"`).
+    Start: on the racing line at the start line, at rest (`start="line"`) or at the
+    reference speed (`start="flying"`), or at a seeded random point on the racing line at a
+    feasible speed (`start="random"`).
 
     Termination: 3+ wheels outside the borders ('crash'); speed < 5 km/h for > 2 s once the
     clock is armed ('low_speed'; `low_speed_rule="acgym"`: 1 m/s for 10 s). Truncation at
