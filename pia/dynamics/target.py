@@ -101,6 +101,7 @@ class TargetDynamics:
         self.backend = backend
         self._k = constants(self.params, self.target_params)
         self._rng = np.random.default_rng(seed)
+        self._last: tuple[np.ndarray, np.ndarray] | None = None  # (state, its snapshot)
 
     # --- protocol ---------------------------------------------------------------------------
     def initial_state(
@@ -161,9 +162,11 @@ class TargetDynamics:
         Gaussian noise is added to the sensor channels (velocities, yaw rate, accelerations,
         rpm, slip angles, force feedback; not to pose, gear or steering angle)."""
         state = self._check_state(state)
-        self._command(control, grip, state.shape[0])
+        self._check_control(control, grip, state.shape[0])
         if self.latency:
             obs = state[:, OBS_START:].copy()
+        elif self._last is not None and np.array_equal(self._last[0], state):
+            obs = self._last[1].copy()  # computed by the jitted step for this very state
         else:
             obs = snapshot(np, self._k, unpack(state))
         if self.noise_std > 0.0:
@@ -202,9 +205,11 @@ class TargetDynamics:
         _check_finite("state", state, STATE_FIELDS)
         return state
 
-    def _command(self, control: np.ndarray, grip: np.ndarray, n: int) -> Command:
+    def _check_control(
+        self, control: np.ndarray, grip: np.ndarray, n: int
+    ) -> tuple[np.ndarray, np.ndarray]:
         control = np.asarray(control, dtype=np.float64)
-        if control.ndim != 2 or control.shape != (n, len(CONTROL_FIELDS)):
+        if control.shape != (n, len(CONTROL_FIELDS)):
             raise ValueError(
                 f"control must have shape ({n}, {len(CONTROL_FIELDS)}), got {control.shape}"
             )
@@ -212,9 +217,14 @@ class TargetDynamics:
         grip = np.asarray(grip, dtype=np.float64)
         if grip.ndim > 1 or (grip.ndim == 1 and grip.shape[0] != n):
             raise ValueError(f"grip must be a scalar or shape ({n},), got {grip.shape}")
-        _check_finite("grip", np.atleast_1d(grip))
-        if np.any(grip <= GRIP_RANGE[0]) or np.any(grip > GRIP_RANGE[1]):
-            raise ValueError(f"grip must lie in ({GRIP_RANGE[0]}, {GRIP_RANGE[1]}], got {grip}")
+        if not (np.all(grip > GRIP_RANGE[0]) and np.all(grip <= GRIP_RANGE[1])):
+            raise ValueError(
+                f"grip must be finite in ({GRIP_RANGE[0]}, {GRIP_RANGE[1]}], got {grip}"
+            )
+        return control, grip
+
+    def _command(self, control: np.ndarray, grip: np.ndarray, n: int) -> Command:
+        control, grip = self._check_control(control, grip, n)
         lock = self.target_params.steer_lock_rad
         n_gears = len(self.params.gear_ratios)
         return Command(
@@ -249,8 +259,12 @@ class TargetDynamics:
             state = state[rows]
             u = Command(*(a[rows] for a in u))
         with jax.enable_x64(True):
-            out = np.asarray(_jitted_step(self.params, self.target_params)(state, *u))
-        return out[:n] if padded != n else out
+            out, snap = _jitted_step(self.params, self.target_params)(state, np.stack(u, 1))
+            out, snap = np.asarray(out)[:n], np.asarray(snap)[:n]
+        # telemetry of the new state comes with the step; `telemetry` reuses it only for a
+        # state equal in content (checked), so a modified state is never misreported
+        self._last = (out, snap)
+        return out
 
 
 @functools.lru_cache(maxsize=8)
@@ -262,9 +276,10 @@ def _jitted_step(params: CarParams, target_params: TargetParams):
 
     k = constants(params, target_params)
 
-    def f(state, steer, throttle, brake, gear, grip):
-        cmd = Command(steer, throttle, brake, gear, grip)
-        return step_state(jnp, k, state, cmd, loop=jax.lax.fori_loop)
+    def f(state, command):  # (N, D), (N, 5): one argument each, less dispatch per call
+        cmd = Command(*(command[:, i] for i in range(len(Command._fields))))
+        out = step_state(jnp, k, state, cmd, loop=jax.lax.fori_loop)
+        return out, snapshot(jnp, k, unpack(out))
 
     return jax.jit(f)
 
