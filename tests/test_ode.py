@@ -146,6 +146,10 @@ def test_nonfinite_state_grip_and_bad_shapes_are_rejected():
     u = np.zeros((2, 4))
     with pytest.raises(ValueError, match="state field 'vy_mps'"):
         ode.step(x, u)
+    fast = np.zeros((3, 6))
+    fast[2, 3] = 400.0
+    with pytest.raises(ValueError, match=r"'vx_mps' = 400.0 at batch index \(2,\) is outside"):
+        ode.step(fast, np.zeros((3, 4)))
     with pytest.raises(ValueError, match="grip"):
         ode.step(np.zeros((2, 6)), u, grip=np.array([1.0, np.nan]))
     with pytest.raises(ValueError, match="grip must lie"):

@@ -156,8 +156,15 @@ def _first_bad(a: np.ndarray) -> tuple[int, ...]:
     return tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
 
 
+STATE_LIMITS = (np.inf, np.inf, np.inf, 300.0, 300.0, 100.0)
+"""Validity range of each state field, abs value (m, m, rad, m/s, m/s, rad/s). The car's
+gearing limits it to ~77 m/s; beyond ~1000 m/s the downforce-stiffened tyres make a 20 ms
+RK4 substep unstable, so states past 300 m/s or 100 rad/s are rejected, not integrated."""
+
+
 def check_state(x: np.ndarray) -> np.ndarray:
-    """x as float64 (..., 6); ValueError naming the field if malformed or not finite."""
+    """x as float64 (..., 6); ValueError naming the field if malformed, not finite or
+    outside STATE_LIMITS."""
     x = np.asarray(x, dtype=np.float64)
     if x.ndim < 1 or x.shape[-1] != len(STATE_FIELDS):
         raise ValueError(f"state must have shape (..., {len(STATE_FIELDS)}), got {x.shape}")
@@ -167,6 +174,14 @@ def check_state(x: np.ndarray) -> np.ndarray:
                 raise ValueError(
                     f"state field {name!r} is NaN/inf at batch index {_first_bad(x[..., i])}"
                 )
+    over = np.abs(x[..., 3:]) > np.asarray(STATE_LIMITS[3:])
+    if over.any():
+        idx = tuple(int(i) for i in np.argwhere(over)[0])
+        field = idx[-1] + 3
+        raise ValueError(
+            f"state field {STATE_FIELDS[field]!r} = {float(x[idx[:-1] + (field,)])} at batch index "
+            f"{idx[:-1]} is outside the model's validity range +-{STATE_LIMITS[field]}"
+        )
     return x
 
 
