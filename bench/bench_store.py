@@ -135,11 +135,9 @@ def bench_sampling(path: Path, ram, seconds: float) -> dict[str, float]:
         seq.sample(rng, 1024)
     out["seq_mmap_cold_first20"] = n / (time.perf_counter() - t0)
     out["seq_mmap_warming"], _ = _rate(lambda: seq.sample(rng, 1024), seconds)
-    out["seq_mmap_hot"], _ = _rate(lambda: seq.sample(rng, 1024), seconds)
     ram_ds = Dataset.open(path)
     ram_ds.obs, ram_ds.action, ram_ds.reward = ram  # same bytes, in RAM
     seq_ram = SequenceSampler(ram_ds, horizon=HORIZON)
-    out["seq_ram"], _ = _rate(lambda: seq_ram.sample(rng, 1024), seconds)
     starts = ram_ds.episodes.obs_start
     length = int(ram_ds.episodes.length[0])
 
@@ -150,9 +148,17 @@ def bench_sampling(path: Path, ram, seconds: float) -> dict[str, float]:
         a = (e * length + t)[:, None] + np.arange(HORIZON)
         return ram[0][o], ram[1][a], ram[2][a]
 
-    out["seq_bare_numpy_ram"], _ = _rate(bare, seconds)
     tr = TransitionSampler(ds, n_step=3, gamma=0.992)
-    out["transition_n3_mmap_hot"], _ = _rate(lambda: tr.sample(rng, 1024), seconds)
+    contenders = {
+        "seq_bare_numpy_ram": bare,
+        "seq_ram": lambda: seq_ram.sample(rng, 1024),
+        "seq_mmap_hot": lambda: seq.sample(rng, 1024),
+        "transition_n3_mmap_hot": lambda: tr.sample(rng, 1024),
+    }
+    # Interleaved rounds, best of 3: the shared machine's load drifts within a run.
+    for _ in range(3):
+        for key, fn in contenders.items():
+            out[key] = max(out.get(key, 0.0), _rate(fn, seconds / 3)[0])
     return out
 
 
@@ -247,15 +253,15 @@ def main() -> None:
         ref = s["seq_ram"]
         print(f"sample  1024 sequences, H={HORIZON} (obs (1024, {HORIZON + 1}, 125)), batches/s:")
         for key, label in (
-            ("seq_bare_numpy_ram", "bare numpy gather, RAM"),
-            ("seq_ram", "SequenceSampler, RAM arrays"),
+            ("seq_bare_numpy_ram", "bare numpy gather, RAM (best of 3)"),
+            ("seq_ram", "SequenceSampler, RAM arrays (best of 3)"),
             ("seq_mmap_cold_random_advice", "SequenceSampler, mmap MADV_RANDOM, cold: 20"),
             ("seq_mmap_cold_first20", "SequenceSampler, mmap, cold: 20 batches"),
-            ("seq_mmap_warming", "SequenceSampler, mmap, next seconds"),
-            ("seq_mmap_hot", "SequenceSampler, mmap, then (hot)"),
-            ("transition_n3_mmap_hot", "TransitionSampler n=3, mmap, hot"),
+            ("seq_mmap_warming", "SequenceSampler, mmap, warming (after cold)"),
+            ("seq_mmap_hot", "SequenceSampler, mmap, hot (best of 3)"),
+            ("transition_n3_mmap_hot", "TransitionSampler n=3, mmap, hot (best of 3)"),
         ):
-            print(f"  {label:42s} {s[key]:9.1f}  ({s[key] / ref:.2f}x sampler on RAM)")
+            print(f"  {label:46s} {s[key]:9.1f}  ({s[key] / ref:.2f}x sampler on RAM)")
         del ram
         b = bench_50m(root, args.seconds)
         print(
