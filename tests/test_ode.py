@@ -104,15 +104,23 @@ def test_derivatives_match_scalar_transcription_of_appendix_c():
     np.testing.assert_allclose(xdot, want, rtol=1e-10, atol=1e-9)
 
 
-@pytest.mark.parametrize("model", MODELS, ids=lambda m: m.__name__)
-def test_batched_equals_one_by_one(model):
+@pytest.mark.parametrize(
+    "model, n",
+    [
+        (ode, 1000),
+        (ode_simplified, 200),
+        pytest.param(ode_simplified, 1000, marks=pytest.mark.slow),
+    ],
+    ids=["ode-1000", "ode_simplified-200", "ode_simplified-1000"],
+)
+def test_batched_equals_one_by_one(model, n):
     rng = np.random.default_rng(11)
-    x, u = random_inputs(rng, 1000)
-    grip = rng.choice(list(SURFACE_GRIP.values()), 1000)
+    x, u = random_inputs(rng, n)
+    grip = rng.choice(list(SURFACE_GRIP.values()), n)
     batched = model.step(x, u, grip=grip)
-    single = np.stack([model.step(x[i], u[i], grip=grip[i]) for i in range(1000)])
+    single = np.stack([model.step(x[i], u[i], grip=grip[i]) for i in range(n)])
     np.testing.assert_array_equal(batched, single)
-    assert batched.shape == (1000, 6) and batched.dtype == np.float64
+    assert batched.shape == (n, 6) and batched.dtype == np.float64
 
 
 @pytest.mark.parametrize("model", MODELS, ids=lambda m: m.__name__)
