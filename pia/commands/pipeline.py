@@ -18,8 +18,8 @@ DEFAULT_PRESET = "default"
 def builtin_presets() -> dict[str, RunConfig]:
     from pia.track import BUILTIN_SPLITS
 
-    train = list(BUILTIN_SPLITS["train"])
-    test = list(BUILTIN_SPLITS["test"])
+    train = list(BUILTIN_SPLITS["15T"])
+    test = list(BUILTIN_SPLITS["Test"])
     return presets(train, test)
 
 
@@ -28,7 +28,7 @@ def resolve(args: argparse.Namespace) -> tuple[RunDir, RunConfig]:
     stored in an existing run directory (then flags must agree with it)."""
     table = builtin_presets()
     if args.preset not in table:
-        raise SystemExit(f"unknown preset {args.preset!r}; choose one of {sorted(table)}")
+        raise ValueError(f"unknown preset {args.preset!r}; choose one of {sorted(table)}")
     run = RunDir(Path(args.run_dir or f"runs/{args.preset}"))
     cfg = flags.apply(table[args.preset], flags.overrides(args))
     _check_tracks(cfg)
@@ -43,7 +43,7 @@ def _check_tracks(cfg: RunConfig) -> None:
         try:
             load_track(name)
         except (ValueError, FileNotFoundError) as err:
-            raise SystemExit(f"bad track {name!r} in the configuration: {err}") from None
+            raise ValueError(f"bad track {name!r} in the configuration: {err}") from None
 
 
 def _print(obj) -> None:

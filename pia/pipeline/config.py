@@ -161,9 +161,10 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
 
     Every preset follows the paper's main setting, PIA-MBRL-ODE (Section 4.2): simulator
     datasets on training tracks plus ODE datasets of the held-out tracks, then finetuning on a
-    held-out track in the target simulator.
+    held-out track in the target simulator: the second test track, the mid-difficulty one
+    (the paper's RBR; the first is the oval, IND's analogue).
     """
-    test = test_tracks[0]
+    test = test_tracks[1] if len(test_tracks) > 1 else test_tracks[0]
     smoke = RunConfig(
         name="smoke",
         buffer=BufferConfig(

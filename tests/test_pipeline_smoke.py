@@ -1,0 +1,96 @@
+"""The smoke preset end to end (issue 9): artefacts, consistent metrics, and resumption
+after an interruption in pretraining and in finetuning."""
+
+import json
+import math
+
+import pytest
+
+import cli
+from pia.pipeline import finetune as finetune_mod
+
+
+def _lines(run_dir, stage):
+    path = run_dir / "metrics.jsonl"
+    return [json.loads(x) for x in path.read_text().splitlines() if f'"{stage}"' in x]
+
+
+def test_bad_configuration_names_the_problem(tmp_path, capsys):
+    code = cli.main(["build-buffer", "--preset", "smoke", "--run-dir", str(tmp_path / "r"),
+                     "--finetune.track", "nowhere"])  # fmt: skip
+    assert code == 2
+    assert "nowhere" in capsys.readouterr().err
+
+
+def test_pretrain_without_buffer_says_what_to_run(tmp_path, capsys):
+    assert cli.main(["pretrain", "--preset", "smoke", "--run-dir", str(tmp_path / "r")]) == 2
+    assert "build-buffer" in capsys.readouterr().err
+
+
+def test_smoke_pipeline_end_to_end_and_resume(tmp_path, monkeypatch):
+    from pia.tdmpc2 import agent
+
+    run_dir = tmp_path / "run"
+    args = ["--preset", "smoke", "--run-dir", str(run_dir)]
+    assert cli.main(["build-buffer", *args]) == 0
+
+    # Interrupt pretraining after its first checkpoint (step 20 of 40) ...
+    real_update, calls = agent.update, {"n": 0}
+
+    def interrupted_update(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 25:
+            raise KeyboardInterrupt
+        return real_update(*a, **k)
+
+    monkeypatch.setattr(agent, "update", interrupted_update)
+    with pytest.raises(KeyboardInterrupt):
+        cli.main(["pretrain", *args])
+    monkeypatch.setattr(agent, "update", real_update)
+
+    # ... and finetuning during its second episode.
+    real_episode, episodes = finetune_mod.run_episode, {"n": 0}
+
+    def interrupted_episode(*a, **k):
+        episodes["n"] += 1
+        if episodes["n"] == 2:
+            raise KeyboardInterrupt
+        return real_episode(*a, **k)
+
+    assert cli.main(["pretrain", *args]) == 0
+    steps = [m["step"] for m in _lines(run_dir, "pretrain")]
+    assert steps == [10, 20, 30, 40], steps  # resumed at 20: nothing redone, nothing skipped
+    monkeypatch.setattr(finetune_mod, "run_episode", interrupted_episode)
+    with pytest.raises(KeyboardInterrupt):
+        cli.main(["finetune", *args])
+    monkeypatch.setattr(finetune_mod, "run_episode", real_episode)
+    first = (run_dir / "episodes" / "finetune-0000.json").read_text()
+
+    # `run` resumes: stages A and B are complete, C continues at episode 1, then the report.
+    assert cli.main(["run", *args]) == 0
+    assert (run_dir / "episodes" / "finetune-0000.json").read_text() == first
+    assert [m["step"] for m in _lines(run_dir, "pretrain")] == [10, 20, 30, 40]
+    summaries = sorted((run_dir / "episodes").glob("finetune-*.json"))
+    assert len(summaries) == 2
+    from pia.store import Dataset
+
+    online = Dataset.open(run_dir / "datasets" / "online-redwood")
+    assert online.num_episodes == 2
+
+    for name in ("config.json", "buffer.json", "metrics.jsonl", "checkpoints/pretrained.npz",
+                 "checkpoints/finetune-latest.npz", "report/appendix_e.md",
+                 "report/appendix_e.csv", "report/learning_curves.png",
+                 "report/failure_locations.png"):  # fmt: skip
+        assert (run_dir / name).exists(), name
+    from pia.env.metrics import episode_metrics
+
+    rows = [json.loads(p.read_text()) for p in summaries]
+    m = episode_metrics(rows)
+    assert m["episodes"] == 2
+    assert m["failures"] == m["crashes"] + m["low_speed"]
+    for key in ("best_reward", "failures", "miles_per_failure", "total_miles"):
+        assert math.isfinite(m[key]), key
+    for line in _lines(run_dir, "pretrain"):
+        assert all(math.isfinite(v) for k, v in line.items() if k.startswith("train/"))
+    table = (run_dir / "report" / "appendix_e.md").read_text()
+    assert "Best Lap (s)" in table and "Miles per Failure" in table
