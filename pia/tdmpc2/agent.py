@@ -100,8 +100,9 @@ def _update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2S
     # 1. TD targets (no gradient): online encoder, target Qs without dropout, min of 2 random.
     next_z = jax.lax.stop_gradient(wm.encode(params, cfg, obs[1:], task))  # (H, B, L)
     next_a, _ = wm.pi(params, cfg, next_z, task, k_next)
-    target_q = wm.Q_values(wm.Q(state.target_q, cfg, next_z, next_a, task), cfg)  # (K, H, B)
-    next_q = jnp.min(target_q[wm.pick_two(k_pair, cfg.num_q)], axis=0)
+    target_pair = wm.select_members(state.target_q, wm.pick_two(k_pair, cfg.num_q))
+    target_q = wm.Q_values(wm.Q(target_pair, cfg, next_z, next_a, task), cfg)  # (2, H, B)
+    next_q = jnp.min(target_q, axis=0)
     td = jax.lax.stop_gradient(losses.td_target(reward, terminated, next_q, cfg.discount))
 
     # 2-3. Latent rollout through the whole horizon and the world-model losses.
@@ -133,14 +134,15 @@ def _update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2S
 
     # 5. Policy prior on stopped latents, against the *updated* Qs (dropout on, as [T]).
     latents = jax.lax.stop_gradient(latents)
-    q_params = jax.lax.stop_gradient(wm_params["q"])
-    pair = wm.pick_two(k_pi_pair, cfg.num_q)
+    q_pair = jax.lax.stop_gradient(
+        wm.select_members(wm_params["q"], wm.pick_two(k_pi_pair, cfg.num_q))
+    )
 
     def pi_loss(pi_p):
         p = {**wm_params, "pi": pi_p}
         a, info = wm.pi(p, cfg, latents, task, k_pi)
-        qs = wm.Q_values(wm.Q(q_params, cfg, latents, a, task, key=k_pi_drop), cfg)
-        q = jnp.mean(qs[pair], axis=0)  # (H+1, B)
+        qs = wm.Q_values(wm.Q(q_pair, cfg, latents, a, task, key=k_pi_drop), cfg)  # (2,H+1,B)
+        q = jnp.mean(qs, axis=0)  # (H+1, B)
         scale = losses.update_scale(state.scale, jax.lax.stop_gradient(q[0]), cfg.scale_tau)
         scale = jax.lax.stop_gradient(scale)
         loss = losses.policy_loss(q, info.scaled_entropy, scale, cfg.entropy_coef, cfg.rho)
@@ -175,8 +177,8 @@ def _update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2S
         "train/pi_q_mean": q_mean,
         "train/value_scale": scale,
         "train/td_target_mean": jnp.mean(td),
-        "train/wm_grad_norm": optax.global_norm(wm_grads),
-        "train/pi_grad_norm": optax.global_norm(pi_grads),
+        "train/wm_grad_norm": optax.tree.norm(wm_grads),
+        "train/pi_grad_norm": optax.tree.norm(pi_grads),
     }
     return new_state, metrics
 

@@ -127,17 +127,23 @@ def estimate_value(
         return (z_next, ret, disc * cfg.discount), qs
 
     zeros = jnp.zeros((z.shape[0],), z.dtype)
+    # pi_keys[t + 1] draws the policy action at z_{t+1}, whichever form, so all forms agree
+    # exactly when the coefficient is 0.
     (z_H, ret, disc), qs_steps = jax.lax.scan(
-        step, (z, zeros, jnp.float32(1.0)), (actions, pi_keys[:H])
+        step, (z, zeros, jnp.float32(1.0)), (actions, pi_keys[1:])
     )
     if cfg.uncertainty == "tdmpc2":
-        q_H = qs_steps[-1]  # (K, N) already at (z_H, pi(z_H)), penalised in the scan
+        q_H = qs_steps[-1][pair]  # (2, N): already at (z_H, pi(z_H)), penalised in the scan
         pen_H = zeros
     else:
         a_pi, _ = wm.pi(params, cfg, z_H, task, pi_keys[H])
-        q_H = q_all(z_H, a_pi)
-        pen_H = c * jnp.std(q_H, axis=0, ddof=1) if cfg.uncertainty == "fowm" else zeros
-    return ret + disc * (jnp.mean(q_H[pair], axis=0) - pen_H)
+        if cfg.uncertainty == "fowm":
+            q_all_H = q_all(z_H, a_pi)  # (K, N)
+            q_H, pen_H = q_all_H[pair], c * jnp.std(q_all_H, axis=0, ddof=1)
+        else:  # only the two drawn heads are evaluated
+            q_logits = wm.Q(wm.select_members(params["q"], pair), cfg, z_H, a_pi, task)
+            q_H, pen_H = two_hot_inv(q_logits, cfg.vmin, cfg.vmax), zeros
+    return ret + disc * (jnp.mean(q_H, axis=0) - pen_H)
 
 
 def plan_one(

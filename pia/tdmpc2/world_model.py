@@ -97,7 +97,14 @@ def Q_values(q_logits: jax.Array, cfg: TDMPC2Config) -> jax.Array:
 
 def pick_two(key: jax.Array, num_q: int) -> jax.Array:
     """(2,) indices of two distinct random Q-functions ([T] picks one pair per call)."""
-    return jax.random.choice(key, num_q, (2,), replace=False)
+    first = jax.random.randint(key, (), 0, num_q)
+    offset = jax.random.randint(jax.random.fold_in(key, 1), (), 1, num_q)
+    return jnp.stack([first, (first + offset) % num_q])
+
+
+def select_members(q_params: nets.MLP, idx: jax.Array) -> nets.MLP:
+    """The sub-ensemble idx (M,) of stacked Q parameters, so only M heads are evaluated."""
+    return jax.tree_util.tree_map(lambda x: x[idx], q_params)
 
 
 class PolicyInfo(NamedTuple):
