@@ -3,7 +3,7 @@
 Target (issue 7): average deterministic evaluation return above -250 by 20,000 env steps.
 Prints one line per evaluation and a summary; writes the curve as CSV.
 
-    python bench/sac_pendulum.py [--steps 20000] [--seed 0] [--csv reference/figures/sac_pendulum.csv]
+    python bench/sac_pendulum.py --steps 20000 --seed 0 --csv out.csv
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import time
 import gymnasium as gym
 
 from pia.sac.config import SACConfig
-from pia.sac.train import Trainer, TrainConfig
+from pia.sac.train import TrainConfig, Trainer
 
 
 def main() -> None:

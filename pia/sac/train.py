@@ -49,6 +49,9 @@ class TrainConfig:
     """Env steps between rows of training metrics."""
     checkpoint_interval: int = 0
     """Env steps between checkpoints (0: only at the end; Table 15 uses 200,000)."""
+    max_wall_s: float = 0.0
+    """Stop early after this many seconds of wall time (0: no limit); for evidence runs on
+    a shared CPU. The stop is recorded in `Trainer.stopped`."""
 
     def __post_init__(self) -> None:
         if self.total_env_steps < 1 or self.updates_per_call < 1 or self.utd_ratio < 0:
@@ -116,6 +119,8 @@ class Trainer:
         self.episodes: list[dict] = []  # one row per finished training episode
         self.evals: list[dict] = []  # one row per evaluation
         self._obs = None
+        self.stopped = ""
+        self.last_eval_episodes: list[dict] = []  # per-episode rows of the last evaluation
 
     # --- environment -------------------------------------------------------------------
     def _reset_env(self) -> None:
@@ -200,6 +205,7 @@ class Trainer:
             ep_return[step.done], ep_length[step.done] = 0.0, 0
             obs = step.obs
         rows = rows[: self.tcfg.eval_episodes]
+        self.last_eval_episodes = rows
         out = {"env_steps": self.env_steps}
         for k, v in rows[0].items():
             if not isinstance(v, str):
@@ -210,9 +216,15 @@ class Trainer:
         self.log({"kind": "eval", **out})
         return out
 
-    def run(self, checkpoint_path: str | Path | None = None) -> None:
-        """Train until `total_env_steps`; checkpoint every `checkpoint_interval` and at the end."""
+    def run(
+        self,
+        checkpoint_path: str | Path | None = None,
+        stop_after_eval: Callable[[dict], bool] | None = None,
+    ) -> None:
+        """Train until `total_env_steps` (or `max_wall_s`, or `stop_after_eval(eval_row)`
+        returns True); checkpoint every `checkpoint_interval` and at the end."""
         t0 = time.perf_counter()
+        self.stopped = "budget"
         self._reset_env()
         next_log = self.env_steps + self.tcfg.log_interval
         every = self.tcfg.eval_interval
@@ -233,8 +245,14 @@ class Trainer:
                 self.log({"kind": "train", **row})
                 next_log = self.env_steps + self.tcfg.log_interval
             if next_eval is not None and self.eval_env is not None and self.env_steps >= next_eval:
-                self.evaluate()
+                row = self.evaluate()
                 next_eval += every
+                if stop_after_eval is not None and stop_after_eval(row):
+                    self.stopped = "stop_after_eval"
+                    break
+            if self.tcfg.max_wall_s and time.perf_counter() - t0 > self.tcfg.max_wall_s:
+                self.stopped = "max_wall_s"
+                break
             if next_ckpt is not None and checkpoint_path and self.env_steps >= next_ckpt:
                 self.save(checkpoint_path)
                 next_ckpt += ckpt
@@ -289,3 +307,75 @@ class Trainer:
         self.update_debt = float(meta["update_debt"])
         self.rng.bit_generator.state = meta["numpy_rng"]
         self.episodes, self.evals = list(meta["episodes"]), list(meta["evals"])
+
+
+def racing_meta(env, source_id: str, policy: str, seed: int, track_id: str | None = None, **extra):
+    """DatasetMeta for episodes of a `RacingVectorEnv` (track and dynamics read from its core)."""
+    import pia
+    from pia.env.observation import LAYOUT_NAME, OBS_DIM
+    from pia.store import DatasetMeta
+
+    core = env.unwrapped.core if hasattr(env, "unwrapped") else env.core
+    return DatasetMeta(
+        obs_layout=LAYOUT_NAME,
+        obs_dim=OBS_DIM,
+        act_dim=3,
+        action_semantics="acgym-delta-v1",
+        track_id=track_id or core.track.name,
+        source_id=source_id,
+        surface=core.cfg.surface,
+        dynamics=core.dynamics.name,
+        dynamics_digest=core.dynamics.params_digest(),
+        policy=policy,
+        seed=seed,
+        code_version=pia.__version__,
+        extra=extra,
+    )
+
+
+def generate_dataset(
+    path: str | Path,
+    env: gym.vector.VectorEnv,
+    *,
+    steps: int,
+    seed: int = 0,
+    meta_source: str = "ode",
+    track_id: str | None = None,
+    cfg: SACConfig | None = None,
+    utd_ratio: float = 1.0,
+    updates_per_call: int = 1,
+    checkpoint_path: str | Path | None = None,
+) -> dict:
+    """The paper's dataset generator (Sec. 4.1): train SAC from scratch in `env` for `steps`
+    env steps and log every finished episode to the dataset at `path` (track and source ids
+    in its meta). With `checkpoint_path`, an existing checkpoint is resumed first (episodes
+    restart; episodes already in the dataset stay). Returns counts and the mean return."""
+    from pia.store import DatasetWriter
+
+    cfg = cfg or SACConfig()
+    tcfg = TrainConfig(
+        total_env_steps=steps, seed=seed, utd_ratio=utd_ratio, updates_per_call=updates_per_call
+    )
+    meta = racing_meta(
+        env,
+        meta_source,
+        "sac",
+        seed,
+        track_id,
+        sac_config=cfg.to_dict(),
+        train_config=dataclasses.asdict(tcfg),
+    )
+    with DatasetWriter(path, meta) as writer:
+        recorder = EpisodeRecorder(writer, env.num_envs)
+        trainer = Trainer(env, cfg, tcfg, recorder=recorder)
+        if checkpoint_path and Path(checkpoint_path).with_suffix(".json").exists():
+            trainer.restore(checkpoint_path)
+        trainer.run(checkpoint_path)
+    returns = [e["return"] for e in trainer.episodes]
+    return {
+        "episodes": recorder.episodes_written,
+        "transitions": recorder.transitions_written,
+        "env_steps": trainer.env_steps,
+        "updates": int(trainer.state.update_step),
+        "return_mean": float(np.mean(returns)) if returns else float("nan"),
+    }
