@@ -25,8 +25,9 @@ from pia.params import F3, CarParams
 class DriverConfig:
     """Reference-driver gains and limits."""
 
-    mu: float = 1.15
-    """Lateral friction coefficient assumed by the speed profile (aggressiveness), -."""
+    mu: float = 1.05
+    """Lateral friction coefficient assumed by the speed profile (aggressiveness), -: 85 %
+    of the ODE's front-axle peak (Table 4, D_f = 1.242), the axle that limits cornering."""
     mu_brake: float = 0.9
     """Longitudinal deceleration coefficient of the braking look-ahead, -."""
     v_max_mps: float = 75.0
@@ -44,6 +45,10 @@ class DriverConfig:
     grip: float = 1.0
     """Surface grip multiplier the driver assumes: scales the rear tyre capacities of its
     traction limit (set it with `mu` for low-grip surfaces or another car), -."""
+    off_line_m: float = 1.5
+    """Beyond this distance from the racing line the target speed is cut (recovery), m."""
+    off_line_slowdown_per_m: float = 0.1
+    """Fraction of target speed removed per metre beyond `off_line_m` (at most half), 1/m."""
     traction_margin: float = 0.8
     """Traction control: the drive force is kept below this share of what the rear axle's
     friction ellipse leaves after the cornering force (Appendix C.7), -."""
@@ -83,6 +88,8 @@ class ReferenceDriver:
         delta_rad = np.arctan(2.0 * p.wheelbase_m * lat / dist2)  # pure pursuit
         steer_deg = np.rad2deg(delta_rad) * p.steer_ratio
         v_target = self.target_speed(st.raceline_s_m + c.preview_s * v)
+        off = np.maximum(np.abs(st.gap_m) - c.off_line_m, 0.0)
+        v_target = v_target * np.clip(1.0 - c.off_line_slowdown_per_m * off, 0.5, 1.0)
         err = v_target - v
         throttle = np.minimum(
             np.clip(c.throttle_gain_per_mps * err, 0.0, 1.0), self.traction_limit(tel, st.gear)
