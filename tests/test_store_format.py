@@ -22,7 +22,7 @@ LENGTHS = [5, 1, 17, 40, 3, 9]
 
 
 def test_round_trip_is_bit_identical_and_files_are_plain_npy(tmp_path):
-    path = write(tmp_path / "d", LENGTHS, chunk=7)  # chunk < episode: several growths
+    path = write(tmp_path / "d", LENGTHS, chunk=7, durable=True)  # chunk < episode: growths
     ds = Dataset.open(path)
     assert ds.num_episodes == len(LENGTHS)
     assert ds.num_transitions == sum(LENGTHS)
@@ -92,6 +92,23 @@ def test_random_access_advice_reads_the_same_and_stale_temp_files_are_removed(tm
     with DatasetWriter(path, meta()):
         pass
     assert not list(path.glob(".manifest.*"))
+
+
+def test_step_api_and_meta_reject_bad_input(tmp_path):
+    with DatasetWriter(tmp_path / "d", meta()) as w:
+        with pytest.raises(ValueError, match="obs0 shape"):
+            w.start_episode(np.zeros(OBS_DIM + 1))
+        w.start_episode(np.zeros(OBS_DIM))
+        with pytest.raises(ValueError, match=r"add_step 0: action shape \(2,\)"):
+            w.add_step(np.zeros(2), 0.0, np.zeros(OBS_DIM))
+        with pytest.raises(RuntimeError, match="not ended"):
+            w.start_episode(np.zeros(OBS_DIM))
+    with pytest.raises(ValueError, match="obs_dim must be a positive int"):
+        meta(obs_dim=0)
+    with pytest.raises(ValueError, match="track_id must be a non-empty string"):
+        meta(track="")
+    with pytest.raises(ValueError, match="JSON-serialisable"):
+        meta(extra={"x": object()})
 
 
 def test_one_writer_at_a_time(tmp_path):

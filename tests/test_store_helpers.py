@@ -37,9 +37,11 @@ def episode(tag: int, number: int, length: int, seed: int):
     return obs, action, reward
 
 
-def write(path, lengths, tag=0, seed=0, terminated_every=3, chunk=16, **meta_kw):
-    """Write episodes of the given lengths; every `terminated_every`-th one terminates."""
-    with DatasetWriter(path, meta(**meta_kw), chunk_transitions=chunk, chunk_episodes=4) as w:
+def write(path, lengths, tag=0, seed=0, terminated_every=3, chunk=16, durable=False, **meta_kw):
+    """Write episodes of the given lengths; every `terminated_every`-th one terminates.
+    durable=False by default: fsyncs on the shared CI disk dominate test time."""
+    m = meta(**meta_kw)
+    with DatasetWriter(path, m, chunk_transitions=chunk, chunk_episodes=4, durable=durable) as w:
         for i, n in enumerate(lengths):
             term = i % terminated_every == terminated_every - 1
             w.add_episode(*episode(tag, i, n, seed), terminated=term, truncated=not term)

@@ -231,11 +231,24 @@ class DatasetWriter:
     def start_episode(self, obs0) -> None:
         if self._pending is not None:
             raise RuntimeError("start_episode: the previous episode was not ended")
+        if np.shape(obs0) != (self.meta.obs_dim,):
+            raise ValueError(
+                f"start_episode: obs0 shape {np.shape(obs0)}, expected ({self.meta.obs_dim},)"
+            )
         self._pending = {"obs": [np.array(obs0, np.float32)], "action": [], "reward": []}
 
     def add_step(self, action, reward, next_obs) -> None:
         if self._pending is None:
             raise RuntimeError("add_step before start_episode")
+        step = len(self._pending["action"])
+        for name, value, dim in (
+            ("action", action, self.meta.act_dim),
+            ("next_obs", next_obs, self.meta.obs_dim),
+        ):
+            if np.shape(value) != (dim,):
+                raise ValueError(
+                    f"add_step {step}: {name} shape {np.shape(value)}, expected ({dim},)"
+                )
         self._pending["action"].append(np.array(action, np.float32))
         self._pending["reward"].append(np.float32(reward))
         self._pending["obs"].append(np.array(next_obs, np.float32))
