@@ -71,3 +71,23 @@ def test_driver_laps_real_circuits(code, real_tracks_dir):
     core = RacingCore(track, make_dynamics("ode"), 1, EnvConfig())
     info = drive(core, ReferenceDriver(track).act, 15000, max_laps=1)[0]
     assert info["lap_count"] == 1, f"{code}: {info['reason']} at {info['progress_m']:.0f} m"
+
+
+def test_cli_drive_smoke(capsys):
+    """`cli.py drive` (its sub-command alone: importing every command is slow)."""
+    import argparse
+
+    from pia.commands import drive as drive_cmd
+
+    parser = argparse.ArgumentParser()
+    drive_cmd.register(parser.add_subparsers())
+
+    def main(argv):
+        args = parser.parse_args(argv)
+        return args.func(args)
+
+    rc = main(["drive", "--track", "hazel", "--max-steps", "30", "--laps", "1"])
+    out = capsys.readouterr().out
+    assert rc == 1 and "track hazel" in out and "no lap completed" in out
+    rc = main(["drive", "--track", "hazel", "--max-steps", "5", "--json"])
+    assert rc == 1 and '"reason": "time_limit"' in capsys.readouterr().out

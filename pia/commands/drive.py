@@ -32,9 +32,10 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     driver = ReferenceDriver(core.track, DriverConfig(mu=args.mu))
     info = drive(core, driver.act, args.max_steps, max_laps=args.laps)[0]
+    rc = 0 if info["lap_count"] > 0 else 1
     if args.json:
         print(json.dumps({"track": core.track.name, "dynamics": args.dynamics, **info}))
-        return 0
+        return rc
     print(f"track {core.track.name} ({core.length_m:.0f} m), dynamics {args.dynamics}, "
           f"surface {args.surface}")  # fmt: skip
     for k, t in enumerate(info["lap_times_s"], start=1):
@@ -43,4 +44,4 @@ def run(args: argparse.Namespace) -> int:
     print(f"  best {best:.3f} s" if best is not None else "  no lap completed")
     end = info["reason"] or "stopped after the laps"
     print(f"  end: {end}, {info['distance_m']:.0f} m in {info['episode_steps']} steps")
-    return 0 if info["lap_count"] > 0 else 1
+    return rc
