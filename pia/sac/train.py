@@ -64,11 +64,6 @@ def _scale_action(action: np.ndarray, space: gym.spaces.Box) -> np.ndarray:
     return (low + 0.5 * (np.asarray(action, np.float64) + 1.0) * (high - low)).astype(space.dtype)
 
 
-def _unscale_action(action: np.ndarray, space: gym.spaces.Box) -> np.ndarray:
-    low, high = space.low.astype(np.float64), space.high.astype(np.float64)
-    return (2.0 * (np.asarray(action, np.float64) - low) / (high - low) - 1.0).astype(np.float32)
-
-
 def _episode_info(infos: dict, i: int) -> dict[str, float | str]:
     """Scalar entries (numbers, strings) of a vector env's info dict for env i (masked by
     "_key"), e.g. the racing env's lap_count, best_lap_s and termination reason."""
