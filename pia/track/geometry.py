@@ -14,6 +14,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from pia.track import kernels
+from pia.track.corridor import Corridor
 from pia.track.curves import ClosedCurve
 from pia.track.raceline import RacelineConfig, min_curvature_line
 from pia.track.raster import ClearanceGrid
@@ -169,6 +171,19 @@ class Track:
         return float(self.heading_rad[0])
 
     @cached_property
+    def corridor(self) -> Corridor:
+        """Gates cutting the track into quads, for the border rays."""
+        return Corridor.build(
+            self.s_m,
+            self.left_border_xy,
+            self.right_border_xy,
+            self.curvature_1pm,
+            self.width_left_m,
+            self.width_right_m,
+            self.length_m,
+        )
+
+    @cached_property
     def grid(self) -> ClearanceGrid:
         return ClearanceGrid.build(
             self.centerline, self.width_left_m, self.width_right_m, self.grid_cell_m
@@ -198,11 +213,11 @@ class Track:
         xy = _as_points(xy)
         if s_hint_m is None:
             s0 = self._global_s(xy)
-            s, d = self.centerline.locate(xy, s0, iterations=4)
         else:
             s0 = np.broadcast_to(np.asarray(s_hint_m, dtype=np.float64), xy.shape[:1])
-            s, d = self.centerline.locate(xy, s0, iterations=3)
-        rs, rd = self.raceline.curve.locate(xy, self.raceline.s_from_center(s), iterations=3)
+            _check_finite(s0, "s_hint_m")
+        s, d = kernels.locate(self.centerline, xy, s0, iterations=3)
+        rs, rd = kernels.locate(self.raceline.curve, xy, self.raceline.s_from_center(s), 3)
         return Projection(s, d, rs, rd)
 
     def _global_s(self, xy: np.ndarray) -> np.ndarray:
@@ -226,12 +241,22 @@ class Track:
         yaw_rad: np.ndarray,
         angles_rad: np.ndarray,
         max_range_m: float = 200.0,
+        s_hint_m: np.ndarray | None = None,
     ) -> np.ndarray:
-        """(N, K) distance from xy (N, 2) to the nearest border along yaw + angles (K,),
-        capped at max_range_m; 0 for points already off the track."""
+        """(N, K) distance from xy (N, 2) to the first border along yaw + angles (K,)
+        (relative to the car's yaw), capped at max_range_m; 0 for points off the track.
+
+        s_hint_m (N,): the cars' centerline s if known (saves a projection)."""
         xy = _as_points(xy)
         yaw = np.broadcast_to(np.asarray(yaw_rad, dtype=np.float64), xy.shape[:1])
-        return self.grid.ray_distances(xy, yaw, np.asarray(angles_rad, float), max_range_m)
+        _check_finite(yaw, "yaw_rad")
+        angles = np.asarray(angles_rad, dtype=np.float64).reshape(-1)
+        s0 = self._global_s(xy) if s_hint_m is None else np.asarray(s_hint_m, dtype=np.float64)
+        s, d = kernels.locate(self.centerline, xy, np.broadcast_to(s0, xy.shape[:1]), 3)
+        wl, wr = self.widths_at(s)
+        out = self.corridor.ray_distances(xy, s, yaw, angles, max_range_m)
+        inside = (d <= wl) & (d >= -wr)
+        return np.where(inside[:, None], out, 0.0)
 
     def contains(self, points: np.ndarray, s_hint_m: np.ndarray | None = None) -> np.ndarray:
         """(N, P) True where points (N, P, 2) (e.g. the four wheels) lie on the track.
@@ -248,7 +273,7 @@ class Track:
             s0 = self._global_s(flat)
         else:
             s0 = np.repeat(np.broadcast_to(np.asarray(s_hint_m, float), (n,)), p)
-        s, d = self.centerline.locate(flat, s0, iterations=3)
+        s, d = kernels.locate(self.centerline, flat, s0, iterations=3)
         wl, wr = self.widths_at(s)
         return ((d <= wl) & (d >= -wr)).reshape(n, p)
 

@@ -1,12 +1,9 @@
-"""A uniform grid over the track that makes border distances and global projection O(1).
+"""A uniform grid over the track that makes the global (hint-free) projection O(1).
 
-Each cell centre within `band_m` of the track stores its Frenet arclength s and its
-clearance: the signed distance to the nearer border measured along the normal,
-min(w_left(s) - d, w_right(s) + d) (positive inside). For a track whose borders are offset
-curves within the tube where the normal projection is unique (no folded borders, checked by
-the builders), this is the Euclidean distance to the border, so rays are cast by sphere
-tracing on it; the crossing itself is refined by regula falsi on the bilinear field, which
-is exact for straight borders and within (cell^2 / 8 R) for a border of radius R.
+Each cell centre within `band_m` of the track stores its Frenet arclength s (the start of
+the Newton search for any point in that cell) and its clearance, the signed distance to the
+nearer border along the normal, min(w_left(s) - d, w_right(s) + d) (positive inside).
+Where two parts of the track share a cell (a self-crossing), the inside one is kept.
 """
 
 from __future__ import annotations
@@ -115,68 +112,3 @@ class ClearanceGrid:
         row = row + (fv > 0.5)
         col = col + (fu > 0.5)
         return self.s_m[row, col]
-
-    def ray_distances(
-        self,
-        xy: np.ndarray,
-        yaw_rad: np.ndarray,
-        angles_rad: np.ndarray,
-        max_range_m: float = 200.0,
-        max_steps: int = 96,
-        tolerance_m: float = 0.02,
-    ) -> np.ndarray:
-        """(N, K) distance from xy (N, 2) to the first border along yaw + angles (K,).
-
-        Sphere tracing: each step advances by the clearance (a distance to the border, so no
-        border is skipped) plus `tolerance_m`; the first step that lands outside brackets the
-        crossing, which regula falsi then refines. Rays starting outside give 0; rays
-        that reach max_range_m give max_range_m.
-        """
-        n = xy.shape[0]
-        k = angles_rad.shape[0]
-        theta = (yaw_rad[:, None] + angles_rad[None, :]).ravel()  # (N*K,)
-        dx, dy = np.cos(theta), np.sin(theta)
-        ox = np.repeat(xy[:, 0], k)
-        oy = np.repeat(xy[:, 1], k)
-        out = np.full(n * k, max_range_m)
-        c0 = self.clearance_at(np.stack([ox, oy], axis=-1))
-        out[c0 <= 0.0] = 0.0
-        active = np.flatnonzero(c0 > 0.0)
-        t = np.zeros(active.shape[0])
-        c = c0[active]
-        for _ in range(max_steps):
-            if active.size == 0:
-                break
-            t_new = t + c + tolerance_m
-            p = np.stack([ox[active] + t_new * dx[active], oy[active] + t_new * dy[active]], -1)
-            c_new = self.clearance_at(p)
-            crossed = c_new <= 0.0
-            beyond = ~crossed & (t_new >= max_range_m)
-            if np.any(crossed):
-                idx = active[crossed]
-                out[idx] = self._refine(
-                    ox[idx],
-                    oy[idx],
-                    dx[idx],
-                    dy[idx],
-                    t[crossed],
-                    c[crossed],
-                    t_new[crossed],
-                    c_new[crossed],
-                )
-            keep = ~crossed & ~beyond
-            active, t, c = active[keep], t_new[keep], c_new[keep]
-        out = np.minimum(out, max_range_m)
-        return out.reshape(n, k)
-
-    def _refine(self, ox, oy, dx, dy, ta, ca, tb, cb, iterations: int = 3) -> np.ndarray:
-        """Regula falsi for the zero of clearance on [ta, tb] (ca > 0 >= cb)."""
-        for _ in range(iterations):
-            tm = ta + (tb - ta) * ca / np.maximum(ca - cb, 1e-12)
-            cm = self.clearance_at(np.stack([ox + tm * dx, oy + tm * dy], axis=-1))
-            inside = cm > 0.0
-            ta = np.where(inside, tm, ta)
-            ca = np.where(inside, cm, ca)
-            tb = np.where(inside, tb, tm)
-            cb = np.where(inside, cb, cm)
-        return ta + (tb - ta) * ca / np.maximum(ca - cb, 1e-12)

@@ -1,0 +1,200 @@
+"""Border rays by walking the track corridor: exact ray/border intersections in O(quads
+crossed), JIT-compiled.
+
+The track between two borders is cut by "gates" (segments along the centerline normal from
+the left to the right border) into quads. A ray starting inside quad k leaves it through
+the left border chord, the right border chord (done: that is the hit) or a gate (continue
+in the next or previous quad). Gates are placed so that each border chord stays within
+`tolerance_m` of the border (chord length sqrt(8 R tol) for a border of radius R, at most
+`max_gap_m`), so a 200 m ray along a straight crosses a handful of quads, not hundreds of
+grid cells. A ray that reaches max_range_m stops there. At a self-crossing (Suzuka's
+bridge) the walk stays on the ray's own level of the track.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+QUADS_PER_CALL = 12  # quads walked per compiled call before the unfinished rays are compacted
+
+
+@dataclass(frozen=True, eq=False)
+class Corridor:
+    """Gates along the track: their centerline arclength and border end points."""
+
+    gate_s_m: np.ndarray
+    """(G,) centerline arclength of each gate, increasing from 0."""
+    left_xy: np.ndarray
+    """(G, 2) left end of each gate (on the left border)."""
+    right_xy: np.ndarray
+    """(G, 2) right end of each gate."""
+    length_m: float
+    """Centerline length (the gate after the last is gate 0 again)."""
+
+    @classmethod
+    def build(
+        cls,
+        s_m: np.ndarray,
+        left_xy: np.ndarray,
+        right_xy: np.ndarray,
+        curvature_1pm: np.ndarray,
+        width_left_m: np.ndarray,
+        width_right_m: np.ndarray,
+        length_m: float,
+        tolerance_m: float = 0.025,
+        max_gap_m: float = 30.0,
+    ) -> Corridor:
+        """Gates on the centerline grid (M,) so that border chords deviate < tolerance_m."""
+        # Border curvature: the left border of a curve with curvature k at offset w_l has
+        # curvature k / (1 - k w_l) (and the right one k / (1 + k w_r)).
+        k_left = np.abs(curvature_1pm / np.maximum(1.0 - curvature_1pm * width_left_m, 0.05))
+        k_right = np.abs(curvature_1pm / np.maximum(1.0 + curvature_1pm * width_right_m, 0.05))
+        k_border = np.maximum(np.maximum(k_left, k_right), 1e-9)
+        allowed = np.minimum(np.sqrt(8.0 * tolerance_m / k_border), max_gap_m)  # (M,)
+        ds = length_m / s_m.shape[0]
+        m = s_m.shape[0]
+        # A chord is allowed to be as long as the tightest point it spans permits.
+        window = int(np.ceil(max_gap_m / ds)) + 1
+        tight = np.minimum.reduce([np.roll(allowed, -j) for j in range(window)])
+        gates = [0]
+        i = 0
+        while True:
+            step = max(1, int(np.floor(tight[i] / ds)))
+            i += step
+            if i >= m:
+                break
+            gates.append(i)
+        idx = np.asarray(gates)
+        return cls(s_m[idx].copy(), left_xy[idx].copy(), right_xy[idx].copy(), float(length_m))
+
+    def _device_gates(self):
+        """Gate ends as float32 device arrays, padded to a power of two so that tracks of
+        similar size share a compilation (cached on the immutable corridor)."""
+        cached = self.__dict__.get("_device")
+        if cached is None:
+            g = self.gate_s_m.shape[0]
+            size = 1 << int(np.ceil(np.log2(g)))
+            left = np.zeros((size, 2), np.float32)
+            right = np.zeros((size, 2), np.float32)
+            left[:g] = self.left_xy
+            right[:g] = self.right_xy
+            cached = (jnp.asarray(left), jnp.asarray(right))
+            object.__setattr__(self, "_device", cached)
+        return cached
+
+    def ray_distances(
+        self,
+        xy: np.ndarray,
+        s_m: np.ndarray,
+        yaw_rad: np.ndarray,
+        angles_rad: np.ndarray,
+        max_range_m: float,
+        max_quads: int = 256,
+    ) -> np.ndarray:
+        """(N, K) distance along yaw + angles (K,) from xy (N, 2) (at centerline s (N,)) to
+        the first border, capped at max_range_m. Points must be on the track."""
+        n = xy.shape[0]
+        k = angles_rad.shape[0]
+        quad = np.searchsorted(self.gate_s_m, np.mod(s_m, self.length_m), side="right") - 1
+        theta = (yaw_rad[:, None] + angles_rad[None, :]).reshape(-1)
+        ox = np.repeat(xy[:, 0], k).astype(np.float32)
+        oy = np.repeat(xy[:, 1], k).astype(np.float32)
+        dx = np.cos(theta).astype(np.float32)
+        dy = np.sin(theta).astype(np.float32)
+        q = np.repeat(quad, k).astype(np.int32)
+        t_in = np.zeros(n * k, dtype=np.float32)
+        result = np.full(n * k, max_range_m, dtype=np.float32)
+        g = self.gate_s_m.shape[0]
+        left, right = self._device_gates()
+        active = np.arange(n * k)
+        walked = 0
+        # Most rays end within a few quads; the rest are compacted (padded to a power of
+        # two, again to bound the number of compilations) and walked on.
+        while active.size and walked < max_quads:
+            m = active.size
+            pad = max(1 << int(np.ceil(np.log2(m))), 16)
+            sel = np.r_[active, np.full(pad - m, active[0])]
+            q_out, t_out, still, res = _walk(
+                left,
+                right,
+                np.int32(g),
+                ox[sel],
+                oy[sel],
+                dx[sel],
+                dy[sel],
+                q[sel],
+                t_in[sel],
+                np.float32(max_range_m),
+                QUADS_PER_CALL,
+            )
+            q_out, t_out, still, res = (np.asarray(a)[:m] for a in (q_out, t_out, still, res))
+            result[active] = res
+            q[active] = q_out
+            t_in[active] = t_out
+            active = active[still]
+            walked += QUADS_PER_CALL
+        result[active] = t_in[active]  # walk budget spent: where the ray got to
+        return np.minimum(result, max_range_m).astype(np.float64).reshape(n, k)
+
+
+def _hit(ox, oy, dx, dy, ax, ay, bx, by):
+    """Ray parameter t where o + t d meets segment a-b, +inf if it does not (u outside)."""
+    ex = bx - ax
+    ey = by - ay
+    den = dx * ey - dy * ex
+    wx = ax - ox
+    wy = ay - oy
+    safe = jnp.where(jnp.abs(den) < 1e-12, 1e-12, den)
+    t = (wx * ey - wy * ex) / safe
+    u = (wx * dy - wy * dx) / safe
+    ok = (jnp.abs(den) >= 1e-12) & (u >= -1e-6) & (u <= 1.0 + 1e-6)
+    return jnp.where(ok, t, jnp.inf)
+
+
+@partial(jax.jit, static_argnames=("max_quads",))
+def _walk(left, right, g, ox, oy, dx, dy, quad, t_start, max_range, max_quads: int):
+    """Walk every ray through at most max_quads quads: (quad, t, still walking, result)."""
+
+    def cond(state):
+        it, _, _, active, _ = state
+        return (it < max_quads) & jnp.any(active)
+
+    def body(state):
+        it, q, t_in, active, result = state
+        q1 = jnp.mod(q + 1, g)
+        lx0, ly0 = left[q, 0], left[q, 1]
+        lx1, ly1 = left[q1, 0], left[q1, 1]
+        rx0, ry0 = right[q, 0], right[q, 1]
+        rx1, ry1 = right[q1, 0], right[q1, 1]
+        eps = 1e-4
+        t_left = _hit(ox, oy, dx, dy, lx0, ly0, lx1, ly1)
+        t_right = _hit(ox, oy, dx, dy, rx0, ry0, rx1, ry1)
+        t_fwd = _hit(ox, oy, dx, dy, lx1, ly1, rx1, ry1)
+        t_back = _hit(ox, oy, dx, dy, lx0, ly0, rx0, ry0)
+        big = jnp.inf
+        t_border = jnp.minimum(
+            jnp.where(t_left > t_in - eps, t_left, big),
+            jnp.where(t_right > t_in - eps, t_right, big),
+        )
+        t_fwd = jnp.where(t_fwd > t_in + eps, t_fwd, big)
+        t_back = jnp.where(t_back > t_in + eps, t_back, big)
+        t_gate = jnp.minimum(t_fwd, t_back)
+        exit_border = t_border <= t_gate
+        t_exit = jnp.minimum(t_border, t_gate)
+        lost = ~jnp.isfinite(t_exit)  # numerical dead end: report where the ray is
+        finished = active & (exit_border | lost | (t_exit >= max_range))
+        result = jnp.where(finished, jnp.where(lost, t_in, t_exit), result)
+        forward = t_fwd <= t_back
+        go = active & ~finished
+        q = jnp.where(go, jnp.where(forward, q1, jnp.mod(q - 1, g)), q)
+        t_in = jnp.where(go, t_exit, t_in)
+        return it + 1, q, t_in, go, result
+
+    state = (0, quad, t_start, jnp.ones_like(ox, dtype=bool), jnp.zeros_like(ox) + max_range)
+    _, q, t_in, active, result = jax.lax.while_loop(cond, body, state)
+    return q, t_in, active, jnp.minimum(result, max_range)
