@@ -65,19 +65,33 @@ def _meta(spec: DatasetSpec, cfg: RunConfig, policy: str, seed: int, dynamics) -
     )
 
 
-def _driver_policy(vec_env, noise_std: float):
-    """The reference driver on every car of the vector env, plus Gaussian action noise."""
+def _driver_policy(core, b: BufferConfig):
+    """The reference driver on every car, plus Gaussian action noise and occasional bursts of
+    uniformly random actions (the documented fast alternative to SAC-generated data)."""
     from pia.env.driver import ReferenceDriver
 
-    core = vec_env.core
     driver = ReferenceDriver(core.track)
+    burst_left = np.zeros(core.num_cars, int)
+    burst_action = np.zeros((core.num_cars, 3))
 
     def policy(obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        action = driver.act(core)
-        action = action + noise_std * rng.standard_normal(action.shape)
+        action = driver.act(core) + b.driver_noise * rng.standard_normal((core.num_cars, 3))
+        start = (burst_left == 0) & (rng.random(core.num_cars) < b.burst_prob)
+        burst_left[start] = b.burst_steps
+        burst_action[start] = rng.uniform(-1.0, 1.0, (int(start.sum()), 3))
+        bursting = burst_left > 0
+        action[bursting] = burst_action[bursting]
+        burst_left[bursting] -= 1
         return np.clip(action, -1.0, 1.0)
 
     return policy
+
+
+def _episode_plan(b: BufferConfig, done: int) -> list[tuple[str, int]]:
+    """[(start mode, episodes)] still to generate, line starts first."""
+    n_line = round(b.episodes * b.line_start_fraction)
+    plan = [("line", n_line - min(done, n_line)), ("random", b.episodes - max(done, n_line))]
+    return [(mode, n) for mode, n in plan if n > 0]
 
 
 def generate_dataset(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -> dict:
@@ -88,6 +102,49 @@ def generate_dataset(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -
     from pia.store import Dataset, DatasetWriter
 
     b = cfg.buffer
+    done = Dataset.open(path).num_episodes if (path / "manifest.json").exists() else 0
+    if b.generator == "sac":
+        return _generate_sac(path, spec, cfg, seed)
+    plan = _episode_plan(b, done)
+    if not plan:
+        return {"episodes": done, "skipped": True}
+    stats = {"episodes": done, "transitions": 0}
+    for mode, n in plan:
+        env = gymnasium.make_vec(
+            "pia/Racing-v0",
+            num_envs=min(b.num_envs, n),
+            vectorization_mode="vector_entry_point",
+            track=spec.track,
+            dynamics=spec.dynamics,
+            max_episode_steps=b.max_episode_steps,
+            start=mode,
+        )
+        try:
+            core = env.core
+            policy = f"reference_driver+noise{b.driver_noise}+bursts{b.burst_prob}"
+            with DatasetWriter(path, _meta(spec, cfg, policy, seed, core.dynamics)) as writer:
+                out = collect(env, _driver_policy(core, b), writer, num_episodes=n,
+                              seed=seed + stats["episodes"])  # fmt: skip
+        finally:
+            env.close()
+        stats["episodes"] += out["episodes"]
+        stats["transitions"] += out["transitions"]
+    return stats
+
+
+def _generate_sac(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -> dict:
+    """The paper's generator (Sec. 4.1): SAC trained from scratch on this track and dynamics,
+    every finished episode logged; resumable through its own checkpoint."""
+    import gymnasium
+
+    from pia import checkpoint
+    from pia.sac.train import generate_dataset as sac_generate
+
+    b = cfg.buffer
+    ckpt = path.parent / f"{path.name}.sac"
+    if ckpt.with_suffix(".json").exists():
+        if int(checkpoint.load_meta(ckpt).get("env_steps", 0)) >= b.sac_steps:
+            return {"skipped": True}
     env = gymnasium.make_vec(
         "pia/Racing-v0",
         num_envs=b.num_envs,
@@ -98,33 +155,17 @@ def generate_dataset(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -
         start="random",
     )
     try:
-        core = env.unwrapped.core if hasattr(env, "unwrapped") else env.core
-        done = Dataset.open(path).num_episodes if (path / "manifest.json").exists() else 0
-        todo = b.episodes - done
-        if todo <= 0:
-            return {"episodes": done, "skipped": True}
-        policy_name = f"reference_driver+noise{b.driver_noise}"
-        if b.generator == "sac":
-            return _generate_sac(path, spec, cfg, seed, env)
-        meta = _meta(spec, cfg, policy_name, seed, core.dynamics)
-        with DatasetWriter(path, meta) as writer:
-            stats = collect(
-                env,
-                _driver_policy(env.unwrapped if hasattr(env, "unwrapped") else env, b.driver_noise),
-                writer,
-                num_episodes=todo,
-                seed=seed + done,
-            )
-        return stats
+        return sac_generate(
+            path,
+            env,
+            steps=b.sac_steps,
+            seed=seed,
+            meta_source=spec.source,
+            track_id=spec.track,
+            checkpoint_path=ckpt,
+        )
     finally:
         env.close()
-
-
-def _generate_sac(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int, env) -> dict:
-    """The paper's generator: SAC trained on this track and dynamics, every transition logged."""
-    from pia.sac.train import generate_dataset as sac_generate
-
-    return sac_generate(path, env, steps=cfg.buffer.sac_steps, seed=seed, meta_source=spec.source)
 
 
 def build_buffer(run: RunDir, cfg: RunConfig) -> list[dict]:

@@ -33,7 +33,15 @@ class BufferConfig:
     max_episode_steps: int = 1500
     """Episode cap while generating data, steps at 25 Hz."""
     driver_noise: float = 0.3
-    """Std of the exploration noise added to the reference driver's actions (action units)."""
+    """Std of the Gaussian noise added to the reference driver's actions (action units)."""
+    burst_prob: float = 0.01
+    """Per-step probability that a car starts a burst of uniformly random actions: the data
+    then holds large actions, recoveries and crashes, not only a good driver's narrow band."""
+    burst_steps: int = 12
+    """Length of a random-action burst, steps (0.48 s at 25 Hz)."""
+    line_start_fraction: float = 0.5
+    """Share of episodes started at rest on the start line (as finetuning starts); the rest
+    start at random points of the lap at a feasible speed, for coverage of the whole lap."""
     sac_steps: int = 20000
     """Environment steps of SAC per dataset (generator 'sac')."""
     sim_fraction: float = 1.0
@@ -48,6 +56,8 @@ class BufferConfig:
             raise ValueError(
                 f"buffer.ode_dynamics {self.ode_dynamics!r}: choose 'ode' or 'ode_simplified'"
             )
+        if not 0.0 <= self.burst_prob <= 1.0 or not 0.0 <= self.line_start_fraction <= 1.0:
+            raise ValueError("buffer.burst_prob and buffer.line_start_fraction must be in [0, 1]")
         for name in ("sim_fraction", "ode_fraction"):
             if not 0.0 < getattr(self, name) <= 1.0:
                 raise ValueError(f"buffer.{name} must be in (0, 1], got {getattr(self, name)}")
