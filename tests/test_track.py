@@ -190,3 +190,14 @@ def test_arrays_are_read_only(circle):
         circle.xy[0, 0] = 1.0
     with pytest.raises(ValueError):
         circle.raceline.curvature_1pm[0] = 1.0
+
+
+def test_cli_track_summary_and_plot(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    from cli import main
+
+    out_png = tmp_path / "hazel.png"
+    assert main(["track", "hazel", "--plot", str(out_png)]) == 0
+    text = capsys.readouterr().out
+    assert "lap length" in text and "tightest corner radius" in text
+    assert out_png.stat().st_size > 10_000

@@ -15,6 +15,7 @@ each iteration one banded Cholesky solve.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,8 +33,9 @@ class RacelineConfig:
     """Width of the car (an F3 car is about 1.85 m wide; not in Tables 3-5)."""
     safety_m: float = 0.5
     """Extra distance kept from each border beyond half the car width."""
-    max_iterations: int = 60
-    """Cap on active-set iterations."""
+    max_iterations: int = 12
+    """Cap on active-set iterations per level (coarse and fine); the iterate is then
+    clipped to the bounds. More iterations move the line little (reference/tracks.md)."""
 
     @property
     def margin_m(self) -> float:
@@ -108,7 +110,12 @@ def banded_solve(low: list[list[float]], rhs: np.ndarray) -> np.ndarray:
 
 
 def solve_box_qp(
-    hess: np.ndarray, grad: np.ndarray, lower: np.ndarray, upper: np.ndarray, max_iter: int
+    hess: np.ndarray,
+    grad: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    max_iter: int,
+    guess: np.ndarray | None = None,
 ) -> np.ndarray:
     """argmin 1/2 a'Ha + g'a subject to lower <= a <= upper, H cyclic pentadiagonal (M, M).
 
@@ -125,8 +132,9 @@ def solve_box_qp(
     band[:, 0] += 1e-9 * scale
     stiff = 1e8 * scale
     a = np.zeros(m)
-    active_up = np.zeros(m, dtype=bool)
-    active_lo = np.zeros(m, dtype=bool)
+    # A guess (the coarse solution) seeds the active sets: bounds it touches start active.
+    active_up = np.zeros(m, dtype=bool) if guess is None else guess >= upper - 1e-3
+    active_lo = np.zeros(m, dtype=bool) if guess is None else guess <= lower + 1e-3
     history: list[bytes] = []
     for _ in range(max_iter):
         pen = np.where(active_up | active_lo, stiff, 0.0)
@@ -171,6 +179,18 @@ def min_curvature_line(
             f"track narrower than the car margin 2 x {config.margin_m:.2f} m at "
             f"s = {s[np.argmax(upper < lower)]:.0f} m"
         )
+    guess = None
+    if p > 160:
+        # Coarse-to-fine: the active sets of a 3x coarser solution are a good first guess,
+        # which cuts the fine active-set iterations from dozens to a few.
+        coarse_cfg = dataclasses.replace(config, spacing_m=3.0 * config.spacing_m)
+        coarse_xy, coarse_s = min_curvature_line(
+            centerline, width_left_m, width_right_m, coarse_cfg
+        )
+        c_c = centerline.point_at(coarse_s)
+        h_c = centerline.heading_at(coarse_s)
+        a_c = np.sum((coarse_xy - c_c) * np.stack([-np.sin(h_c), np.cos(h_c)], 1), axis=1)
+        guess = np.interp(s, coarse_s, a_c, period=centerline.length_m)
     hess, grad = curvature_qp(c, n)
-    a = solve_box_qp(hess, grad, lower, upper, config.max_iterations)
+    a = solve_box_qp(hess, grad, lower, upper, config.max_iterations, guess)
     return c + a[:, None] * n, s
