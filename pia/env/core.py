@@ -22,6 +22,7 @@ from pia.env.config import REASONS, EnvConfig
 from pia.env.speed_profile import reference_speed
 from pia.params import F3, CarParams
 
+_REASON_NAMES = np.array(REASONS)
 WHEEL_TEST_MARGIN_M = 3.0
 """Cars whose centre is further than this inside both borders skip the wheel test: 1.83 m
 of wheel reach (Table 3 l_f, track width) + 1.17 m for border-width changes along s."""
@@ -372,7 +373,7 @@ class RacingCore:
         """The same as `info`, as arrays over all cars (vector env infos)."""
         st = self.state
         return {
-            "reason": np.array([REASONS[c] for c in st.reason]),
+            "reason": _REASON_NAMES[st.reason],
             "lap_count": st.lap_count.copy(),
             "lap_times_s": st.lap_times_s.copy(),
             "best_lap_s": st.best_lap_s.copy(),
