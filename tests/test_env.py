@@ -99,6 +99,13 @@ def test_straight_channels_by_hand(stadium):
     assert obs[3] * 1e4 == pytest.approx(max(rpm, F3.rpm_min), rel=1e-3)
     assert obs[5] * 5 > 0.3  # longitudinal acceleration, g
     assert abs(obs[4] * 5) < 0.05  # no lateral acceleration on a straight
+    # straight ahead: forward velocity = speed; lateral velocity, yaw rate, slip angles and
+    # the force-feedback proxy ~ 0 (no steering)
+    assert obs[8] * 80 == pytest.approx(obs[0] * 80, abs=1e-3)
+    assert abs(obs[9] * 20) < 1e-2 and abs(obs[7] * np.pi) < 1e-2
+    np.testing.assert_allclose(obs[10:14] * 25, 0.0, atol=0.1)
+    assert abs(obs[2]) < 0.02
+    np.testing.assert_allclose(obs[47:50], [0.0, 1.0, 0.0])  # full throttle held, no brake
     assert r == pytest.approx(3.6 * obs[0] * 80 * (1 - abs(obs[1] * 10) / 12) / 300, rel=1e-5)
     assert info["distance_m"] == pytest.approx(info["progress_m"], rel=1e-3)  # straight
 
