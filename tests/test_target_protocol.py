@@ -64,6 +64,10 @@ def test_bad_inputs_are_named():
     bad_s[0, IDX["omega_rl_radps"]] = np.inf
     with pytest.raises(ValueError, match="'omega_rl_radps'"):
         dyn.step(bad_s, u, 1.0)
+    fast = s.copy()
+    fast[1, IDX["vx_mps"]] = 400.0
+    with pytest.raises(ValueError, match="'vx_mps' = 400 at batch index 1"):
+        dyn.step(fast, u, 1.0)
     with pytest.raises(ValueError, match="control must have shape"):
         dyn.step(s, u[:, :3], 1.0)
     with pytest.raises(ValueError, match="state must have shape"):

@@ -6,7 +6,7 @@ maps them to their sources). Two backends run the same equations:
 
 - "numpy": the float64 reference (golden files, tests);
 - "jax": `step` jitted with `lax.fori_loop` over the substeps, in float64 (scoped
-  `jax.enable_x64`, nothing global changes); tested equal to NumPy (tests/test_target_jax.py).
+  `jax.enable_x64`, nothing global changes); tested equal to NumPy (tests/test_target_protocol.py).
   It is what makes a single car run hundreds of times faster than real time.
 
 Telemetry may carry Gaussian sensor noise (noise_std scales the per-channel standard
@@ -48,6 +48,12 @@ START_GEAR_RPM = 6500.0
 
 BACKENDS = ("numpy", "jax")
 
+STATE_LIMITS = {
+    "vx_mps": 300.0, "vy_mps": 300.0, "yaw_rate_radps": 100.0,
+    **{f"omega_{w}_radps": 3000.0 for w in ("fl", "fr", "rl", "rr")},
+}  # fmt: skip
+"""Largest |value| a state may hold (far beyond any F3 motion): larger is a corrupt state."""
+
 
 def _check_finite(name: str, a: np.ndarray, fields: tuple[str, ...] | None = None) -> None:
     if np.isfinite(a).all():
@@ -72,7 +78,7 @@ class TargetDynamics:
         seed: seed of the sensor-noise generator.
         target_params: the extra parameters; None means target_params.TARGET.
         backend: "jax" (jitted, the default: fast) or "numpy" (the reference, goldens); the
-            two agree to ~1e-11 (tests/test_target_jax.py).
+            two agree to ~1e-11 (tests/test_target_protocol.py).
     """
 
     name = "target"
@@ -203,6 +209,17 @@ class TargetDynamics:
         if state.ndim != 2 or state.shape[1] != STATE_DIM:
             raise ValueError(f"state must have shape (N, {STATE_DIM}), got {state.shape}")
         _check_finite("state", state, STATE_FIELDS)
+        for name, limit in STATE_LIMITS.items():
+            col = state[:, IDX[name]]
+            if np.any(np.abs(col) > limit):
+                row = int(np.argmax(np.abs(col) > limit))
+                raise ValueError(
+                    f"state field {name!r} = {col[row]:.6g} at batch index {row} is outside "
+                    f"+-{limit:g}: not a state of this model"
+                )
+        gears = state[:, [IDX["gear_engaged"], IDX["gear_target"]]]
+        if np.any((gears < 1) | (gears > len(self.params.gear_ratios))):
+            raise ValueError("state gear fields must lie in 1..6")
         return state
 
     def _check_control(
