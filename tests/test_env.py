@@ -236,9 +236,7 @@ def test_ode_crash_and_low_speed_scenarios(circle):
     # brake held from rest: armed after the 5 s grace, ended after 2 more seconds
     env = RacingEnv(track=circle, relative_actions=False)
     env.reset(seed=0)
-    steps = 0
-    for steps in range(1, 400):
+    term = trunc = False
+    while not (term or trunc):
         _, _, term, trunc, info = env.step(np.array([0.0, -1.0, 1.0]))
-        if term or trunc:
-            break
-    assert term and info["reason"] == "low_speed" and steps == 125 + 51
+    assert term and info["reason"] == "low_speed" and info["episode_steps"] == 125 + 51
