@@ -115,6 +115,11 @@ class RacingCore:
         self.rngs = [np.random.default_rng() for _ in range(num_cars)]
         self.state = self._empty_state()
 
+    @property
+    def num_cars(self) -> int:
+        """N, the batch size (also `n`)."""
+        return self.n
+
     # -- reset ---------------------------------------------------------------------------
     def _empty_state(self) -> CarState:
         n, z = self.n, np.zeros(self.n)
