@@ -36,12 +36,15 @@ def render_topdown(
     dpi = 100
     fig = plt.figure(figsize=(size_px / dpi, size_px / dpi), dpi=dpi)
     try:
+        grass, asphalt = (0.35, 0.55, 0.3), (0.45, 0.45, 0.47)
+        fig.patch.set_facecolor(grass)
         ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
-        ax.set_facecolor((0.35, 0.55, 0.3))
         left, right = np.asarray(track.left_border_xy), np.asarray(track.right_border_xy)
         nxt = np.roll(np.arange(len(left)), -1)
         quads = np.stack([left, left[nxt], right[nxt], right], axis=1)  # (M, 4, 2)
-        ax.add_collection(PolyCollection(quads, facecolors=(0.45, 0.45, 0.47), linewidths=0))
+        ax.add_collection(
+            PolyCollection(quads, facecolors=asphalt, edgecolors=asphalt, linewidths=0.5)
+        )
         for b in (left, right):
             ax.plot(*np.vstack([b, b[:1]]).T, color="white", lw=1.5)
         rl = np.asarray(track.raceline.xy)
