@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 QUADS_PER_CALL = 12  # quads walked per compiled call before the unfinished rays are compacted
+CHUNK_RAYS = 1 << 17  # rays walked together: large enough to amortise dispatch, cache-sized
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,7 +112,30 @@ class Corridor:
         result = np.full(n * k, max_range_m, dtype=np.float32)
         g = self.gate_s_m.shape[0]
         left, right = self._device_gates()
-        active = np.arange(n * k)
+        for start in range(0, n * k, CHUNK_RAYS):
+            stop = min(start + CHUNK_RAYS, n * k)
+            self._walk_rays(
+                np.arange(start, stop),
+                left,
+                right,
+                g,
+                ox,
+                oy,
+                dx,
+                dy,
+                q,
+                t_in,
+                result,
+                max_range_m,
+                max_quads,
+            )
+        return np.minimum(result, max_range_m).astype(np.float64).reshape(n, k)
+
+    @staticmethod
+    def _walk_rays(
+        active, left, right, g, ox, oy, dx, dy, q, t_in, result, max_range_m, max_quads
+    ) -> None:
+        """Walk the rays `active` (indices), writing into q, t_in and result in place."""
         walked = 0
         # Most rays end within a few quads; the rest are compacted (padded to a power of
         # two, again to bound the number of compilations) and walked on.
@@ -139,7 +163,6 @@ class Corridor:
             active = active[still]
             walked += QUADS_PER_CALL
         result[active] = t_in[active]  # walk budget spent: where the ray got to
-        return np.minimum(result, max_range_m).astype(np.float64).reshape(n, k)
 
 
 def _hit(ox, oy, dx, dy, ax, ay, bx, by):
