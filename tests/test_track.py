@@ -201,3 +201,33 @@ def test_cli_track_summary_and_plot(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "lap length" in text and "tightest corner radius" in text
     assert out_png.stat().st_size > 10_000
+
+
+def test_corridor_jax_walk_matches_numpy(stadium):
+    from pia.track.corridor import walk_numpy
+
+    rng = np.random.default_rng(3)
+    n = 400  # > SMALL_BATCH_RAYS / 11, so ray_distances takes the JAX path
+    s = rng.uniform(0, stadium.length_m, n)
+    xy = stadium.centerline.point_at(s) + rng.normal(0, 2.0, (n, 2))
+    yaw = stadium.heading_at(s) + rng.normal(0, 0.3, n)
+    proj = stadium.project(xy, s)
+    fast = stadium.ray_distances(xy, yaw, RAY_ANGLES, 200.0, s_hint_m=proj.s_m)
+    cor = stadium.corridor
+    quad = np.searchsorted(cor.gate_s_m, proj.s_m, side="right") - 1
+    theta = (yaw[:, None] + RAY_ANGLES[None]).ravel()
+    ref = walk_numpy(
+        cor.left_xy,
+        cor.right_xy,
+        np.repeat(xy[:, 0], 11),
+        np.repeat(xy[:, 1], 11),
+        np.cos(theta),
+        np.sin(theta),
+        np.repeat(quad, 11),
+        200.0,
+    ).reshape(n, 11)
+    inside = stadium.contains(xy[:, None, :], proj.s_m)[:, 0]
+    # float32 kernel vs float64 reference: positions ~1e2-1e3 m carry ~1e-4 m rounding,
+    # amplified by 1/sin(angle) for shallow hits.
+    err = np.abs(fast - ref)[inside]
+    assert np.percentile(err, 99) < 0.01, f"99th percentile {np.percentile(err, 99):.4f} m"

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 QUADS_PER_CALL = 12  # quads walked per compiled call before the unfinished rays are compacted
+SMALL_BATCH_RAYS = 2048  # below this many rays the NumPy walk is faster than a JAX dispatch
 CHUNK_RAYS = 1 << 17  # rays walked together: large enough to amortise dispatch, cache-sized
 
 
@@ -103,6 +104,19 @@ class Corridor:
         k = angles_rad.shape[0]
         quad = np.searchsorted(self.gate_s_m, np.mod(s_m, self.length_m), side="right") - 1
         theta = (yaw_rad[:, None] + angles_rad[None, :]).reshape(-1)
+        if n * k <= SMALL_BATCH_RAYS:
+            out = walk_numpy(
+                self.left_xy,
+                self.right_xy,
+                np.repeat(xy[:, 0], k),
+                np.repeat(xy[:, 1], k),
+                np.cos(theta),
+                np.sin(theta),
+                np.repeat(quad, k),
+                max_range_m,
+                max_quads,
+            )
+            return out.reshape(n, k)
         ox = np.repeat(xy[:, 0], k).astype(np.float32)
         oy = np.repeat(xy[:, 1], k).astype(np.float32)
         dx = np.cos(theta).astype(np.float32)
@@ -165,18 +179,58 @@ class Corridor:
         result[active] = t_in[active]  # walk budget spent: where the ray got to
 
 
-def _hit(ox, oy, dx, dy, ax, ay, bx, by):
+def walk_numpy(left, right, ox, oy, dx, dy, quad, max_range_m, max_quads=256) -> np.ndarray:
+    """NumPy float64 reference of the corridor walk (same steps as `_walk`), used for small
+    batches, where JAX dispatch costs more than the work, and to test the kernel."""
+    g = left.shape[0]
+    n = ox.shape[0]
+    result = np.full(n, float(max_range_m))
+    t_in = np.zeros(n)
+    q = quad.astype(np.int64).copy()
+    active = np.arange(n)
+    eps = 1e-4
+    for _ in range(max_quads):
+        if active.size == 0:
+            break
+        a = active
+        qa, q1 = q[a], (q[a] + 1) % g
+        args = (ox[a], oy[a], dx[a], dy[a])
+        t_left = _hit(*args, left[qa, 0], left[qa, 1], left[q1, 0], left[q1, 1], np)
+        t_right = _hit(*args, right[qa, 0], right[qa, 1], right[q1, 0], right[q1, 1], np)
+        t_fwd = _hit(*args, left[q1, 0], left[q1, 1], right[q1, 0], right[q1, 1], np)
+        t_back = _hit(*args, left[qa, 0], left[qa, 1], right[qa, 0], right[qa, 1], np)
+        ti = t_in[a]
+        t_border = np.minimum(
+            np.where(t_left > ti - eps, t_left, np.inf),
+            np.where(t_right > ti - eps, t_right, np.inf),
+        )
+        t_fwd = np.where(t_fwd > ti + eps, t_fwd, np.inf)
+        t_back = np.where(t_back > ti + eps, t_back, np.inf)
+        t_gate = np.minimum(t_fwd, t_back)
+        t_exit = np.minimum(t_border, t_gate)
+        lost = ~np.isfinite(t_exit)
+        finished = (t_border <= t_gate) | lost | (t_exit >= max_range_m)
+        result[a[finished]] = np.where(lost, ti, t_exit)[finished]
+        go = ~finished
+        q[a[go]] = np.where(t_fwd <= t_back, q1, (qa - 1) % g)[go]
+        t_in[a[go]] = t_exit[go]
+        active = a[go]
+    result[active] = t_in[active]
+    return np.minimum(result, max_range_m)
+
+
+def _hit(ox, oy, dx, dy, ax, ay, bx, by, xp=jnp):
     """Ray parameter t where o + t d meets segment a-b, +inf if it does not (u outside)."""
     ex = bx - ax
     ey = by - ay
     den = dx * ey - dy * ex
     wx = ax - ox
     wy = ay - oy
-    safe = jnp.where(jnp.abs(den) < 1e-12, 1e-12, den)
+    safe = xp.where(xp.abs(den) < 1e-12, 1e-12, den)
     t = (wx * ey - wy * ex) / safe
     u = (wx * dy - wy * dx) / safe
-    ok = (jnp.abs(den) >= 1e-12) & (u >= -1e-6) & (u <= 1.0 + 1e-6)
-    return jnp.where(ok, t, jnp.inf)
+    ok = (xp.abs(den) >= 1e-12) & (u >= -1e-6) & (u <= 1.0 + 1e-6)
+    return xp.where(ok, t, xp.inf)
 
 
 @partial(jax.jit, static_argnames=("max_quads",))

@@ -67,8 +67,13 @@ def device_arrays(curve) -> tuple:
     return cached
 
 
+SMALL_BATCH = 256  # below this many points NumPy (ClosedCurve.locate) beats a JAX dispatch
+
+
 def locate(curve, pts: np.ndarray, s0: np.ndarray, iterations: int = 3):
-    """NumPy wrapper of the jitted Newton projection onto a ClosedCurve."""
+    """Newton projection onto a ClosedCurve: the jitted kernel, or NumPy for small batches."""
+    if pts.shape[0] <= SMALL_BATCH:
+        return curve.locate(pts, s0, iterations=iterations)
     s, d = _locate(
         *device_arrays(curve),
         pts.astype(np.float32),
