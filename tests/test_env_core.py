@@ -14,6 +14,7 @@ from pia.env import observation as ob
 from pia.env.config import EnvConfig
 from pia.env.core import RacingCore, reward, wheel_positions
 from pia.params import F3
+from pia.track import Projection
 
 R_M, HALF_W_M = 50.0, 5.0
 
@@ -40,7 +41,7 @@ class CircleTrack:
         th = np.mod(np.arctan2(xy[:, 1], xy[:, 0]), 2 * np.pi)
         s = th * self.r
         off = self.r - np.hypot(xy[:, 0], xy[:, 1])  # positive = left (inside)
-        return SimpleNamespace(s_m=s, center_offset_m=off, raceline_s_m=s, raceline_offset_m=off)
+        return Projection(s_m=s, center_offset_m=off, raceline_s_m=s, raceline_offset_m=off)
 
     def ray_distances(self, xy, yaw_rad, angles_rad, max_range_m=200.0):
         ang = yaw_rad[:, None] + angles_rad[None]  # (N, K)
@@ -249,3 +250,22 @@ def test_random_start_is_seeded_and_on_the_line():
     assert len(set(np.round(a.state.s_m, 6))) == 3
     info = a.info(0)
     assert info["lap_count"] == 0 and not a.state.timing[0]
+
+
+def test_bucketed_pads_to_powers_of_two_and_cuts_back():
+    from pia.env.core import bucket_size, bucketed
+
+    assert [bucket_size(k) for k in (1, 2, 3, 5, 1000, 1024)] == [1, 2, 4, 8, 1024, 1024]
+    seen = []
+
+    def fn(a, b, scale):
+        seen.append(a.shape[0])
+        return a * scale + b[:, None]
+
+    a, b = np.arange(10.0).reshape(5, 2), np.arange(5.0)
+    np.testing.assert_array_equal(bucketed(fn, (a, b), 2.0), a * 2.0 + b[:, None])
+    assert seen == [8]
+    core = core_on_circle(n=3)  # 3 cars: dynamics and geometry see batches of 4
+    core.reset()
+    core.step(np.zeros((3, 3)))
+    assert core.state.obs.shape == (3, 125) and np.all(np.isfinite(core.state.obs))

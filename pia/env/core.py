@@ -8,6 +8,7 @@ termination -> the 125-channel observation. Cars that are done stay frozen until
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -28,6 +29,42 @@ WHEEL_TEST_MARGIN_M = 3.0
 of wheel reach (Table 3 l_f, track width) + 1.17 m for border-width changes along s."""
 MAX_LAPS = 128
 """Lap-time slots kept per car (600 s episodes of >= 5 s laps); count and best go beyond."""
+
+
+def bucket_size(k: int) -> int:
+    """The next power of two >= k: batch sizes handed to dynamics and track queries.
+
+    Jitted kernels (the track's JAX projection and rays, a JAX dynamics backend) compile
+    once per input shape; as cars end and restart, the number of live cars changes every
+    step, so without buckets every new count would trigger a compilation."""
+    return 1 << max(k - 1, 0).bit_length()
+
+
+def bucketed(fn, batch: tuple, *rest, **kwargs):
+    """fn(*batch, *rest, **kwargs) with the batch arrays (leading axis K; None passes) padded
+    to bucket_size(K) by repeating row 0, and every output cut back to K rows."""
+    k = next(a for a in batch if a is not None).shape[0]
+    size = bucket_size(k)
+    if size == k:
+        return fn(*batch, *rest, **kwargs)
+    padded = [
+        None if a is None else np.concatenate([a, np.repeat(a[:1], size - k, axis=0)])
+        for a in batch
+    ]
+    return _cut(fn(*padded, *rest, **kwargs), k)
+
+
+def _cut(out, k: int):
+    if isinstance(out, np.ndarray):
+        return out[:k]
+    if dataclasses.is_dataclass(out):
+        return dataclasses.replace(
+            out, **{f.name: np.asarray(getattr(out, f.name))[:k] for f in dataclasses.fields(out)}
+        )
+    if isinstance(out, tuple):
+        parts = [_cut(np.asarray(x), k) for x in out]
+        return type(out)(*parts) if hasattr(out, "_fields") else tuple(parts)
+    raise TypeError(f"cannot cut a batch output of type {type(out).__name__}")
 
 
 def wheel_positions(
@@ -196,9 +233,9 @@ class RacingCore:
             value = getattr(fresh, name)
             if isinstance(value, np.ndarray):
                 getattr(st, name)[idx] = value[idx]
-        st.dyn[idx] = self.dynamics.initial_state(xy[:, 0], xy[:, 1], yaw, speed)
+        st.dyn[idx] = bucketed(self.dynamics.initial_state, (xy[:, 0], xy[:, 1], yaw, speed))
         st.gear[idx] = self.start_gear(speed)
-        proj = self.track.project(xy, None)
+        proj = bucketed(self.track.project, (xy, None))
         s0 = np.asarray(proj.s_m, float)
         if self.cfg.start in ("line", "flying"):  # lap 1 is timed from t = 0 at the line
             su = laps.wrap_delta(s0, self.length_m)
@@ -231,7 +268,7 @@ class RacingCore:
         st.held[idx] = act.integrate(st.held[idx], a[idx], self.cfg.actions)
         control = act.to_control(st.held[idx], st.gear[idx])  # (K, 4)
         grip = self.grip()[idx]
-        st.dyn[idx] = self.dynamics.step(st.dyn[idx], control, grip)
+        st.dyn[idx] = bucketed(self.dynamics.step, (st.dyn[idx], control, grip))
         st.steps[idx] += 1
         # push the previous frame into the history before observing the new one
         st.past_frames[idx] = np.roll(st.past_frames[idx], -1, axis=1)
@@ -292,18 +329,22 @@ class RacingCore:
             control = act.to_control(st.held[idx], st.gear[idx])
         if grip is None:
             grip = self.grip()[idx]
-        tel = self.dynamics.telemetry(st.dyn[idx], control, grip)
+        tel = bucketed(self.dynamics.telemetry, (st.dyn[idx], control, grip))
         self._store_telemetry(idx, tel)
         xy = np.stack([tel.x_m, tel.y_m], axis=-1)  # (K, 2)
-        proj = self.track.project(xy, None if first else st.s_m[idx])
+        proj = bucketed(self.track.project, (xy, None if first else st.s_m[idx]))
         s_new = np.asarray(proj.s_m, float)
         if not first:
             st.su_m[idx] += laps.wrap_delta(s_new - st.s_m[idx], self.length_m)
         st.s_m[idx] = s_new
         gap = -np.asarray(proj.raceline_offset_m, float)  # ACGym: negative on the left
         rl_s = np.asarray(proj.raceline_s_m, float)
-        rays = self.track.ray_distances(xy, tel.yaw_rad, ob.RAY_ANGLES_RAD, ob.MAX_RAY_M)
-        curv = self.track.raceline_curvature_ahead(rl_s, ob.CURVATURE_AHEAD_M)  # (K, 12)
+        rays = bucketed(
+            self.track.ray_distances, (xy, tel.yaw_rad), ob.RAY_ANGLES_RAD, ob.MAX_RAY_M
+        )  # (K, 11)
+        curv = bucketed(
+            self.track.raceline_curvature_ahead, (rl_s,), ob.CURVATURE_AHEAD_M
+        )  # (K, 12)
         p = self.params
         wheels = wheel_positions(
             tel.x_m, tel.y_m, tel.yaw_rad, p.lf_m, p.lr_m, self.cfg.track_width_m
@@ -334,12 +375,13 @@ class RacingCore:
         """
         widths_at = getattr(self.track, "widths_at", None)
         if widths_at is None:
-            return (~self.track.contains(wheels, s_m)).sum(axis=1)
+            return (~bucketed(self.track.contains, (wheels, s_m))).sum(axis=1)
         wl, wr = widths_at(s_m)
         near = (offset_m > wl - WHEEL_TEST_MARGIN_M) | (offset_m < -wr + WHEEL_TEST_MARGIN_M)
         out = np.zeros(len(s_m), dtype=np.int64)
         if near.any():
-            out[near] = (~self.track.contains(wheels[near], s_m[near])).sum(axis=1)
+            inside = bucketed(self.track.contains, (wheels[near], s_m[near]))
+            out[near] = (~inside).sum(axis=1)
         return out
 
     def _store_telemetry(self, idx: np.ndarray | slice, tel: Telemetry) -> None:
