@@ -20,8 +20,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-QUADS_PER_CALL = 12  # quads walked per compiled call before the unfinished rays are compacted
-SMALL_BATCH_RAYS = 2048  # below this many rays the NumPy walk is faster than a JAX dispatch
+FIRST_CALL_QUADS = 4  # ~90 % of rays end within 4 quads (alder, random cars)
+QUADS_PER_CALL = 12  # quads walked per later call before the unfinished rays are compacted
+SMALL_BATCH_RAYS = 0  # NumPy walk below this many rays (measured: JAX wins even for 1 car)
 CHUNK_RAYS = 1 << 17  # rays walked together: large enough to amortise dispatch, cache-sized
 
 
@@ -154,6 +155,7 @@ class Corridor:
         # Most rays end within a few quads; the rest are compacted (padded to a power of
         # two, again to bound the number of compilations) and walked on.
         while active.size and walked < max_quads:
+            quads = FIRST_CALL_QUADS if walked == 0 else QUADS_PER_CALL
             m = active.size
             pad = max(1 << int(np.ceil(np.log2(m))), 16)
             sel = np.r_[active, np.full(pad - m, active[0])]
@@ -168,14 +170,14 @@ class Corridor:
                 q[sel],
                 t_in[sel],
                 np.float32(max_range_m),
-                QUADS_PER_CALL,
+                quads,
             )
             q_out, t_out, still, res = (np.asarray(a)[:m] for a in (q_out, t_out, still, res))
             result[active] = res
             q[active] = q_out
             t_in[active] = t_out
             active = active[still]
-            walked += QUADS_PER_CALL
+            walked += quads
         result[active] = t_in[active]  # walk budget spent: where the ray got to
 
 
