@@ -231,3 +231,12 @@ def test_corridor_jax_walk_matches_numpy(stadium):
     # amplified by 1/sin(angle) for shallow hits.
     err = np.abs(fast - ref)[inside]
     assert np.percentile(err, 99) < 0.01, f"99th percentile {np.percentile(err, 99):.4f} m"
+
+
+def test_curvature_ahead_jax_matches_numpy(stadium):
+    rs = np.random.default_rng(4).uniform(0, stadium.raceline.length_m, 1000)  # JAX path
+    dist = 25.0 * np.arange(12)
+    fast = stadium.raceline_curvature_ahead(rs, dist)
+    ref = stadium.raceline.curve.curvature_at(rs[:, None] + dist[None])
+    # float32 arclength (~1e-4 m) times the curvature slope: far below 1e-5 1/m.
+    np.testing.assert_allclose(fast, ref, atol=1e-5)

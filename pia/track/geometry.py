@@ -232,8 +232,10 @@ class Track:
     ) -> np.ndarray:
         """(N, K) signed racing-line curvature (1/m, + = left) at raceline_s + distances (K,),
         wrapping past the start/finish line."""
-        s = np.asarray(raceline_s_m, dtype=np.float64)[:, None] + np.asarray(distances_m)[None]
-        return self.raceline.curve.curvature_at(s)
+        s = np.asarray(raceline_s_m, dtype=np.float64).reshape(-1)
+        _check_finite(s, "raceline_s_m")
+        distances = np.asarray(distances_m, dtype=np.float64).reshape(-1)
+        return kernels.curvature_ahead(self.raceline.curve, s, distances)
 
     def ray_distances(
         self,

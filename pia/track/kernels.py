@@ -81,3 +81,23 @@ def locate(curve, pts: np.ndarray, s0: np.ndarray, iterations: int = 3):
         iterations,
     )
     return np.asarray(s, dtype=np.float64), np.asarray(d, dtype=np.float64)
+
+
+@jax.jit
+def _curvature_ahead(kappa, length, s, distances):
+    m = kappa.shape[0]
+    u = jnp.mod(s[:, None] + distances[None, :], length) * (m / length)  # (N, K)
+    i = jnp.floor(u).astype(jnp.int32)
+    f = u - i
+    i = jnp.mod(i, m)
+    return kappa[i] + f * (kappa[jnp.mod(i + 1, m)] - kappa[i])
+
+
+def curvature_ahead(curve, s_m: np.ndarray, distances_m: np.ndarray) -> np.ndarray:
+    """(N, K) curvature of a ClosedCurve at s (N,) + distances (K,), wrapping; the jitted
+    twin of ClosedCurve.curvature_at (NumPy for small batches)."""
+    if s_m.shape[0] <= SMALL_BATCH:
+        return curve.curvature_at(s_m[:, None] + distances_m[None, :])
+    _, _, kappa, length = device_arrays(curve)
+    out = _curvature_ahead(kappa, length, s_m.astype(np.float32), distances_m.astype(np.float32))
+    return np.asarray(out, dtype=np.float64)
