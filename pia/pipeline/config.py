@@ -34,11 +34,11 @@ class BufferConfig:
     """Episode cap while generating data, steps at 25 Hz."""
     driver_noise: float = 0.3
     """Std of the Gaussian noise added to the reference driver's actions (action units)."""
-    burst_prob: float = 0.01
+    burst_prob: float = 0.001
     """Per-step probability that a car starts a burst of uniformly random actions: the data
     then holds large actions, recoveries and crashes, not only a good driver's narrow band."""
-    burst_steps: int = 12
-    """Length of a random-action burst, steps (0.48 s at 25 Hz)."""
+    burst_steps: int = 6
+    """Length of a random-action burst, steps (0.24 s at 25 Hz)."""
     line_start_fraction: float = 0.5
     """Share of episodes started at rest on the start line (as finetuning starts); the rest
     start at random points of the lap at a feasible speed, for coverage of the whole lap."""
