@@ -92,20 +92,6 @@ class ClearanceGrid:
         row = v.astype(np.int64)
         return row, col, u - col, v - row
 
-    def clearance_at(self, xy: np.ndarray) -> np.ndarray:
-        """(...,) bilinear clearance at xy (..., 2); OUTSIDE_M beyond the grid."""
-        row, col, fu, fv = self._cells(xy)
-        flat = self.clearance_m.ravel()
-        w = self.clearance_m.shape[1]
-        k = row * w + col
-        c00, c01, c10, c11 = flat[k], flat[k + 1], flat[k + w], flat[k + w + 1]
-        value = (c00 * (1 - fu) + c01 * fu) * (1 - fv) + (c10 * (1 - fu) + c11 * fu) * fv
-        h = self.clearance_m.shape[0]
-        u = (xy[..., 0] - self.origin_xy[0]) / self.cell_m
-        v = (xy[..., 1] - self.origin_xy[1]) / self.cell_m
-        inside_grid = (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
-        return np.where(inside_grid, value, OUTSIDE_M)
-
     def s_hint(self, xy: np.ndarray) -> np.ndarray:
         """(...,) arclength of the nearest cell centre, NaN beyond the band."""
         row, col, fu, fv = self._cells(xy)
