@@ -82,6 +82,9 @@ class AgentConfig:
     """MPPI population (Table 18: 512)."""
     iterations: int = 6
     """MPPI iterations (Table 18: 6)."""
+    discount: float = 0.992
+    """gamma (Table 18: 0.992 for 15k-step episodes). CPU presets with few updates use less,
+    so that values propagate within their budget (about 1 / (1 - gamma) steps ahead)."""
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ def agent_config(cfg: RunConfig):
         batch_size=a.batch_size,
         num_samples=a.num_samples,
         iterations=a.iterations,
+        discount=a.discount,
         num_tracks=len(track_vocab(cfg)),
         num_sources=len(SOURCES),
     )
@@ -87,7 +88,8 @@ def pretrain(run: RunDir, cfg: RunConfig) -> dict:
             if step % p.log_every == 0 or step == p.steps:
                 info = {k: float(v) for k, v in info.items()}
                 run.log({"stage": "pretrain", "step": step, **_ns("train", info)})
-                bar.update(step - bar.count, **{k: v for k, v in list(info.items())[:2]})
+                shown = {k: info[k] for k in ("wm_loss", "pi_q_mean") if k in info}
+                bar.update(step - bar.count, **shown)
             if step % p.checkpoint_every == 0 or step == p.steps:
                 agent.save(latest, state, tcfg, {"sampler_rng": rng_state(rng)})
     agent.save(final, state, tcfg, {"sampler_rng": rng_state(rng), "stage": "pretrained"})
