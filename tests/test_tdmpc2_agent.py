@@ -13,8 +13,10 @@ from pia.tdmpc2 import world_model as wm
 from pia.tdmpc2.config import preset
 from pia.tdmpc2.online import EpisodeBuffer
 
-CFG = preset("tiny", num_tracks=2)
-OBS_DIM, ACT_DIM, E = 5, 2, 2
+# The golden config and shapes (reference/golden_tdmpc2.py), so `plan` compiles once per session.
+CFG = preset("tiny", num_tracks=3)
+OBS_DIM, ACT_DIM, E = 6, 2, 4
+TRACKS, SOURCES = [0, 1, 2, 1], [0, 1, 0, 1]
 
 
 def _copy(tree):
@@ -72,8 +74,12 @@ def test_zero_init_heads_decode_zero_and_param_counts():
     np.testing.assert_allclose(wm.Q_values(wm.Q(params["q"], CFG, z, a, task), CFG), 0, atol=1e-5)
     from pia.tdmpc2.nets import num_params
 
-    paper = num_params(wm.init(jax.random.PRNGKey(0), preset("paper"), 125, 3))
-    small = num_params(wm.init(jax.random.PRNGKey(0), preset("small"), 125, 3))
+    def count(name):  # shapes only: eval_shape runs no computation
+        return num_params(
+            jax.eval_shape(lambda k: wm.init(k, preset(name), 125, 3), jax.random.PRNGKey(0))
+        )
+
+    paper, small = count("paper"), count("small")
     assert 4.5e6 < paper < 5.5e6 and 0.8e6 < small < 1.3e6
 
 
@@ -190,15 +196,17 @@ def test_act_compiles_once_is_deterministic_and_respects_warm_start():
     s = fresh_state()
     obs = np.random.default_rng(0).normal(size=(E, OBS_DIM))
     mean = agent.initial_mean(CFG, E, ACT_DIM)
-    s, out = agent.act(s, CFG, obs, [0, 1], [0, 1], mean, [True, True])
+    s, out = agent.act(s, CFG, obs, TRACKS, SOURCES, mean, [True] * E)
     before = planner.TRACES["plan"]
     for explore in (True, False):
-        s, out = agent.act(s, CFG, obs + 1, [1, 0], [1, 1], out.mean, [False, True], explore)
+        s, out = agent.act(
+            s, CFG, obs + 1, TRACKS[::-1], SOURCES, out.mean, [False, True] * 2, explore
+        )
     assert planner.TRACES["plan"] == before, "plan recompiled for new values of the same shape"
     assert out.action.shape == (E, ACT_DIM) and out.mean.shape == (E, CFG.horizon, ACT_DIM)
     assert float(jnp.abs(out.action).max()) <= 1.0
-    _, again = agent.act(fresh_state(), CFG, obs, [0, 1], [0, 1], mean, [True, True])
-    _, first = agent.act(fresh_state(), CFG, obs, [0, 1], [0, 1], mean, [True, True])
+    _, again = agent.act(fresh_state(), CFG, obs, TRACKS, SOURCES, mean, [True] * E)
+    _, first = agent.act(fresh_state(), CFG, obs, TRACKS, SOURCES, mean, [True] * E)
     assert _equal(again, first)
 
 
@@ -226,8 +234,19 @@ def test_bad_inputs_raise_clear_errors(batch, tmp_path):
     with pytest.raises(ValueError, match="shape"):
         agent.update(s, CFG, {**batch, "action": batch["action"][:, :1]})
     with pytest.raises(ValueError, match="prev_mean"):
-        agent.act(s, CFG, np.zeros((E, OBS_DIM)), [0, 0], [0, 0], np.zeros((E, 9, 2)), [1, 1])
+        agent.act(s, CFG, np.zeros((E, OBS_DIM)), TRACKS, SOURCES, np.zeros((E, 9, 2)), [1] * E)
     agent.save(tmp_path / "c", s, CFG)
     (tmp_path / "c.json").write_text('{"format": "something else"}')
     with pytest.raises(ValueError, match="format"):
         agent.load(tmp_path / "c")
+
+
+def test_act_policy_bounds_and_deterministic_evaluation():
+    s = fresh_state()
+    obs = np.random.default_rng(3).normal(size=(E, OBS_DIM))
+    s, a1 = agent.act_policy(s, CFG, obs, TRACKS, SOURCES, explore=False)
+    s, a2 = agent.act_policy(s, CFG, obs, TRACKS, SOURCES, explore=False)
+    s, a3 = agent.act_policy(s, CFG, obs, TRACKS, SOURCES, explore=True)
+    np.testing.assert_array_equal(a1, a2)
+    assert a3.shape == (E, ACT_DIM) and float(jnp.abs(a3).max()) <= 1.0
+    assert not np.allclose(a1, a3)

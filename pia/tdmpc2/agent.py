@@ -21,8 +21,8 @@ from pia.tdmpc2 import world_model as wm
 from pia.tdmpc2.config import TDMPC2Config
 from pia.tdmpc2.planner import PlanOutput, plan
 
-TRACES = {"update": 0}
-"""Times `update` was traced; tests check one compilation per configuration."""
+TRACES = {"update": 0, "policy": 0}
+"""Times `update` and `policy_action` were traced; tests check one compilation per configuration."""
 CHECKPOINT_FORMAT = "pia.tdmpc2.state/1"
 
 
@@ -274,6 +274,35 @@ def act(
     key, k_plan = jax.random.split(state.key)
     out = plan(state.params, cfg, obs, task, prev_mean, is_first, jnp.float32(explore), k_plan)
     return state._replace(key=key), out
+
+
+def _policy_action(params, cfg, obs, task, explore, key):
+    TRACES["policy"] += 1
+    z = wm.encode(params, cfg, obs, task)
+    sampled, info = wm.pi(params, cfg, z, task, key)
+    return jnp.where(explore, sampled, jnp.tanh(info.mean))
+
+
+policy_action = jax.jit(_policy_action, static_argnames="cfg")
+
+
+def act_policy(
+    state: TDMPC2State, cfg: TDMPC2Config, obs, track_id, source_id, explore: bool = True
+) -> tuple[TDMPC2State, jax.Array]:
+    """Act from the policy prior alone ([T] `mpc=false`): sampled when exploring, tanh(mu)
+    otherwise. Much cheaper than `act`; (E, D) observations -> (E, A) actions in [-1, 1]."""
+    obs_dim, _ = dims(state, cfg)
+    obs = np.asarray(obs, np.float32)
+    E = obs.shape[0] if obs.ndim == 2 else -1
+    obs = _finite("obs", obs, (E, obs_dim))
+    task = wm.task_vector(
+        cfg,
+        _ids("track_id", track_id, cfg.num_tracks, E),
+        _ids("source_id", source_id, cfg.num_sources, E),
+    )
+    key, k_pi = jax.random.split(state.key)
+    action = policy_action(state.params, cfg, obs, task, jnp.bool_(explore), k_pi)
+    return state._replace(key=key), action
 
 
 def save(path: str | Path, state: TDMPC2State, cfg: TDMPC2Config, extra: dict | None = None):
