@@ -263,6 +263,9 @@ class RacingCore:
         a = act.validate(action, self.n)
         st = self.state
         live = st.reason == 0
+        if not live.any():  # every car waits for its reset
+            none = np.zeros(self.n, dtype=bool)
+            return st.obs, np.zeros(self.n), none, none.copy()
         idx = slice(None) if live.all() else np.flatnonzero(live)  # slices avoid copies
         rows = np.arange(self.n)[idx]
         st.held[idx] = act.integrate(st.held[idx], a[idx], self.cfg.actions)
