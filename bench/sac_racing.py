@@ -2,11 +2,12 @@
 
 Trains SAC (Table 15 values; the env-step budget, number of cars and update-to-data ratio are
 stated on the command line) on `pia/Racing-v0` with the full ODE, and evaluates a
-deterministic policy every `--eval-interval` env steps on `--eval-cars` cars placed at seeded
-random points of the racing line (the env's 'random' start, so one evaluation costs about
-what one car does). A car "completes a full lap" when it drives one track length without an
-incident (distance_m >= length_m before a crash, a stall or the time limit); timed laps
-(lap_count, crossing the line twice) are reported too.
+deterministic policy every `--eval-interval` env steps: `--eval-cars` episodes run at once,
+from the start line at rest (`--eval-start line`, the default; the episodes are then identical,
+so one car suffices) or from seeded random points of the racing line (`--eval-start random`).
+A car "completes a full lap" when it drives one track length without an incident
+(distance_m >= length_m before a crash, a stall or the time limit); timed laps (lap_count:
+from the line, each crossing after the start is one) are reported too.
 Writes the learning curve as CSV and PNG (matplotlib, the optional `plot` extra).
 
     python bench/sac_racing.py --steps 300000 --out reference/figures/sac_racing
@@ -24,6 +25,7 @@ import gymnasium as gym
 import numpy as np
 
 import pia  # noqa: F401  (registers pia/Racing-v0)
+from pia import checkpoint
 from pia.sac.config import SACConfig
 from pia.sac.train import TrainConfig, Trainer
 
@@ -78,7 +80,8 @@ def main() -> None:
     p.add_argument("--max-episode-steps", type=int, default=5000)
     p.add_argument("--start", default="random", help="training start: random | line")
     p.add_argument("--eval-interval", type=int, default=50_000)
-    p.add_argument("--eval-cars", type=int, default=8)
+    p.add_argument("--eval-cars", type=int, default=1, help="eval episodes, run at once")
+    p.add_argument("--eval-start", default="line", help="eval start: line | random")
     p.add_argument("--eval-max-steps", type=int, default=3500)
     p.add_argument("--max-wall-s", type=float, default=0.0)
     p.add_argument("--stop-at-lap", action="store_true", help="stop after the first eval lap")
@@ -106,7 +109,11 @@ def main() -> None:
         **kw,
     )
     eval_env = gym.make_vec(
-        "pia/Racing-v0", num_envs=1, start="line", max_episode_steps=args.eval_max_steps, **kw
+        "pia/Racing-v0",
+        num_envs=args.eval_cars,
+        start=args.eval_start,
+        max_episode_steps=args.eval_max_steps,
+        **kw,
     )
     length_m = eval_env.core.length_m
     t0 = time.perf_counter()
@@ -122,6 +129,19 @@ def main() -> None:
                 np.mean([e.get("info/distance_m", 0.0) >= length_m for e in eps])
             )
             row["eval/max_laps_driven"] = max(e.get("info/distance_m", 0.0) for e in eps) / length_m
+            row["per_car"] = [
+                {
+                    k: e.get(k)
+                    for k in (
+                        "info/distance_m",
+                        "info/lap_count",
+                        "info/best_lap_s",
+                        "info/reason",
+                        "length",
+                    )
+                }
+                for e in eps
+            ]
             rows.append(row)
             print(
                 f"steps {row['env_steps']:7d} wall {wall:6.0f} s  eval return "
@@ -167,7 +187,7 @@ def main() -> None:
         "args": vars(args),
         "train_config": dataclasses.asdict(tcfg),
     }
-    print(json.dumps(summary))
+    print(json.dumps(summary, default=str))
     with open(args.out + ".csv", "w", newline="") as f:
         keys = [
             "env_steps",
@@ -182,8 +202,18 @@ def main() -> None:
         w.writeheader()
         for r in rows:
             w.writerow({k: r.get(k, "") for k in keys})
+    summary["evals"] = rows
     with open(args.out + ".json", "w") as f:
         json.dump(summary, f, indent=2, default=str)
+    # The final policy, for inspection and replays (agent state only; no replay buffer).
+    checkpoint.save(
+        args.out + "_agent",
+        trainer.state,
+        {
+            "sac_config": cfg.to_dict(),
+            "summary": {k: v for k, v in summary.items() if k != "evals"},
+        },
+    )
     title = (
         f"SAC on {args.track} ({args.dynamics}), {args.num_envs} cars, UTD {args.utd}, "
         f"seed {args.seed}; {trainer.env_steps} steps in {wall_s / 60:.0f} min"
