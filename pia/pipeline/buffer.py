@@ -66,8 +66,8 @@ def _meta(spec: DatasetSpec, cfg: RunConfig, policy: str, seed: int, dynamics) -
 
 
 def _driver_policy(core, b: BufferConfig):
-    """The reference driver on every car, plus Gaussian action noise and occasional bursts of
-    uniformly random actions (the documented fast alternative to SAC-generated data)."""
+    """The reference driver on every car, plus Gaussian action noise, single random actions
+    and occasional bursts of random actions (the documented fast alternative to SAC data)."""
     from pia.env.driver import ReferenceDriver
 
     driver = ReferenceDriver(core.track)
@@ -81,6 +81,8 @@ def _driver_policy(core, b: BufferConfig):
         burst_action[start] = rng.uniform(-1.0, 1.0, (int(start.sum()), 3))
         bursting = burst_left > 0
         action[bursting] = burst_action[bursting]
+        single = ~bursting & (rng.random(core.num_cars) < b.random_action_prob)
+        action[single] = rng.uniform(-1.0, 1.0, (int(single.sum()), 3))
         burst_left[bursting] -= 1
         return np.clip(action, -1.0, 1.0)
 
@@ -121,7 +123,10 @@ def generate_dataset(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -
         )
         try:
             core = env.core
-            policy = f"reference_driver+noise{b.driver_noise}+bursts{b.burst_prob}"
+            policy = (
+                f"reference_driver+noise{b.driver_noise}+random{b.random_action_prob}"
+                f"+bursts{b.burst_prob}x{b.burst_steps}"
+            )
             with DatasetWriter(path, _meta(spec, cfg, policy, seed, core.dynamics)) as writer:
                 out = collect(env, _driver_policy(core, b), writer, num_episodes=n,
                               seed=seed + stats["episodes"])  # fmt: skip

@@ -34,6 +34,10 @@ class BufferConfig:
     """Episode cap while generating data, steps at 25 Hz."""
     driver_noise: float = 0.3
     """Std of the Gaussian noise added to the reference driver's actions (action units)."""
+    random_action_prob: float = 0.2
+    """Per-step probability that a car's action is replaced by a uniformly random one (one
+    step, which the driver then corrects): every state sees large actions too, as SAC's
+    exploration provides in the paper's data; the planner samples such actions."""
     burst_prob: float = 0.001
     """Per-step probability that a car starts a burst of uniformly random actions: the data
     then holds large actions, recoveries and crashes, not only a good driver's narrow band."""
@@ -56,8 +60,9 @@ class BufferConfig:
             raise ValueError(
                 f"buffer.ode_dynamics {self.ode_dynamics!r}: choose 'ode' or 'ode_simplified'"
             )
-        if not 0.0 <= self.burst_prob <= 1.0 or not 0.0 <= self.line_start_fraction <= 1.0:
-            raise ValueError("buffer.burst_prob and buffer.line_start_fraction must be in [0, 1]")
+        for name in ("random_action_prob", "burst_prob", "line_start_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"buffer.{name} must be in [0, 1], got {getattr(self, name)}")
         for name in ("sim_fraction", "ode_fraction"):
             if not 0.0 < getattr(self, name) <= 1.0:
                 raise ValueError(f"buffer.{name} must be in (0, 1], got {getattr(self, name)}")
