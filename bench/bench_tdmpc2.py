@@ -3,7 +3,7 @@
 The lower bound is a bare MPPI of the same shapes (encoder, dynamics, reward, policy and two Q
 MLPs of the preset's widths, same N, H, iterations, elites) with none of the implementation's
 structure (no task vector, no ensemble vmap, no warm-start plumbing). Calls alternate between
-the two so both see the same machine load. Prints medians (ms) and the overhead ratio.
+all variants so all see the same machine load. Prints medians (ms) and the overhead ratio.
 Usage: python bench/bench_tdmpc2.py [--presets tiny small paper] [--repeats 20]
 """
 
@@ -107,20 +107,27 @@ def minimal_mppi_factory(cfg: config.TDMPC2Config):
 
 
 def _median_ms(fn, repeats: int) -> float:
-    jax.block_until_ready(fn())  # compile / warm up
-    times = []
+    return _interleaved_ms({"f": fn}, repeats)["f"]
+
+
+def _interleaved_ms(fns: dict, repeats: int) -> dict[str, float]:
+    """Median ms per function, calls alternating so that all see the same machine load."""
+    for fn in fns.values():
+        jax.block_until_ready(fn())  # compile / warm up
+    times = {k: [] for k in fns}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            times[k].append(time.perf_counter() - t0)
+    return {k: 1e3 * float(np.median(v)) for k, v in times.items()}
 
 
 def bench_plan(name: str, repeats: int) -> dict:
-    out = {}
     obs = jnp.asarray(np.random.default_rng(0).normal(size=(1, OBS_DIM)), jnp.float32)
     baseline = minimal_mppi_factory(config.preset(name))
     key = jax.random.PRNGKey(0)
+    fns = {}
     for form in ("none", "tdmpc2", "fowm"):
         cfg = config.preset(name, uncertainty=form)
         state = agent.init(jax.random.PRNGKey(0), cfg, OBS_DIM, ACT_DIM)
@@ -131,8 +138,9 @@ def bench_plan(name: str, repeats: int) -> dict:
         def ours(cfg=cfg, state=state, task=task, mean=mean, first=first):
             return plan(state.params, cfg, obs, task, mean, first, jnp.float32(1.0), key)
 
-        out[f"plan_ms/{form}"] = _median_ms(ours, repeats)
-    out["plan_ms/minimal_mppi"] = _median_ms(lambda: baseline(obs[0], key), repeats)
+        fns[f"plan_ms/{form}"] = ours
+    fns["plan_ms/minimal_mppi"] = lambda: baseline(obs[0], key)
+    out = _interleaved_ms(fns, repeats)
     out["plan_overhead/none_vs_minimal"] = out["plan_ms/none"] / out["plan_ms/minimal_mppi"] - 1
     return out
 
@@ -168,7 +176,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--presets", nargs="+", default=["tiny", "small", "paper"])
     ap.add_argument("--repeats", type=int, default=20)
-    ap.add_argument("--batches", nargs="+", type=int, default=[256, 1024])
+    ap.add_argument("--batches", nargs="*", type=int, default=[256, 1024], help="none: skip")
     ap.add_argument("--json", default=None, help="also write the figures here")
     args = ap.parse_args()
     results = {
