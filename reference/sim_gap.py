@@ -11,6 +11,7 @@ three ways (issue 5):
 3. Steady-state handling: lateral g versus steering-wheel angle at 60, 120, 200 km/h.
 
     python reference/sim_gap.py [--tracks-dir ../shared/tracks] [--jobs 2] [--quick]
+                                [--laps-cache FILE]
 
 --quick runs a reduced version (2 tracks, fewer sequences) for a smoke check, and prints it
 without writing. Everything is seeded; the lap table depends on the env and the driver.
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import functools
+import json
 import math
 import multiprocessing
 import os
@@ -46,7 +48,7 @@ STEER_RAD = np.linspace(0.05, 3.0, 40)
 BUILTIN_TRACKS = ("oval", "alder", "birch", "cedar", "dogwood")
 REAL_TRACKS = ("MNZ", "SIL", "RBR")
 """Paper codes run when a TUMFTM database is given (Monza, Silverstone, Red Bull Ring)."""
-MU_GRID = (1.00, 1.10, 1.15, 1.20, 1.30, 1.40, 1.50, 1.60)
+MU_GRID = (1.00, 1.10, 1.15, 1.20, 1.25, 1.30, 1.35, 1.40, 1.50, 1.60, 1.80, 2.00)
 """Reference-driver aggressiveness (DriverConfig.mu, the friction its speed profile assumes);
 1.15 is the default."""
 MU_DEFAULT = 1.15
@@ -244,25 +246,43 @@ def document(ol: list[dict], hd: list[dict], cl: dict, elapsed_s: float) -> str:
         f"default {MU_DEFAULT}). The driver's traction limit uses the ODE's tyre data "
         "(pia.env.driver), so it is a driver tuned on the ODE.",
         "",
-        "| track | circuit | length (m) | ODE lap (s) | target lap (s) | gap (%) |",
-        "|---|---|---|---|---|---|",
+        f"Left: the default driver (mu {MU_DEFAULT}). Right: the same driver at the largest "
+        "mu of the grid that finishes on both models, so every track has a lap-time gap.",
+        "",
+        f"| track | circuit | length (m) | ODE, mu {MU_DEFAULT} | target, mu {MU_DEFAULT} | "
+        "gap (%) | common mu | ODE lap (s) | target lap (s) | gap (%) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     i_def = MU_GRID.index(MU_DEFAULT)
-    gaps = []
+    gaps, gaps_common = [], []
     for track, r in cl.items():
         o, t = r["ode"], r["target"]
         lo, lt = o["lap_s"][i_def], t["lap_s"][i_def]
         gap = 100.0 * (lt - lo) / lo if math.isfinite(lo) and math.isfinite(lt) else math.nan
         if math.isfinite(gap):
             gaps.append(gap)
+        both = [
+            i for i in range(len(MU_GRID)) if o["reason"][i] == "lap" and t["reason"][i] == "lap"
+        ]
+        common = "none | | |"
+        if both:
+            i = max(both)
+            gc = 100.0 * (t["lap_s"][i] - o["lap_s"][i]) / o["lap_s"][i]
+            gaps_common.append(gc)
+            common = f"{MU_GRID[i]:.2f} | {o['lap_s'][i]:.2f} | {t['lap_s'][i]:.2f} | {gc:+.1f}"
         lines.append(
             f"| {track} | {o['track']} | {o['length_m']:.0f} | "
             f"{fmt_result(lo, o['reason'][i_def], o['progress_m'][i_def])} | "
-            f"{fmt_result(lt, t['reason'][i_def], t['progress_m'][i_def])} | {gap:+.1f} |"
+            f"{fmt_result(lt, t['reason'][i_def], t['progress_m'][i_def])} | "
+            f"{f'{gap:+.1f}' if math.isfinite(gap) else 'n/a'} | {common} |"
         )
     if gaps:
-        lines.append(f"\nMean gap {np.mean(gaps):+.1f} % over {len(gaps)} tracks (positive: "
-                     "the target is slower).")  # fmt: skip
+        lines.append(f"\nMean gap at mu {MU_DEFAULT}: {np.mean(gaps):+.1f} % over {len(gaps)} "
+                     "tracks where both finish (positive: the target is slower).")  # fmt: skip
+    if gaps_common:
+        lines.append(f"Mean gap at the common mu: {np.mean(gaps_common):+.1f} % over "
+                     f"{len(gaps_common)} tracks (range {min(gaps_common):+.1f} to "
+                     f"{max(gaps_common):+.1f} %).")  # fmt: skip
     lines += [
         "",
         "Tuned on the ODE at the limit: the largest `mu` of the grid "
@@ -313,6 +333,10 @@ def main() -> None:
     ap.add_argument("--tracks-dir", default=None, help="TUMFTM database: adds real circuits")
     ap.add_argument("--jobs", type=int, default=2, help="parallel processes for the laps")
     ap.add_argument("--quick", action="store_true", help="reduced smoke run, nothing written")
+    ap.add_argument(
+        "--laps-cache", default=None, help="JSON file of the lap results: read if present "
+        "(skips the laps), else written; for re-rendering the tables only",
+    )  # fmt: skip
     args = ap.parse_args()
     t0 = time.perf_counter()
     ol = open_loop(8 if args.quick else 64)
@@ -323,7 +347,13 @@ def main() -> None:
     tracks = list(BUILTIN_TRACKS[:2] if args.quick else BUILTIN_TRACKS)
     if args.tracks_dir and not args.quick:
         tracks += list(REAL_TRACKS)
-    cl = closed_loop(tracks, args.tracks_dir, args.jobs)
+    cache = Path(args.laps_cache) if args.laps_cache else None
+    if cache is not None and cache.exists():
+        cl = json.loads(cache.read_text())
+    else:
+        cl = closed_loop(tracks, args.tracks_dir, args.jobs)
+        if cache is not None:
+            cache.write_text(json.dumps(cl))
     text = document(ol, hd, cl, time.perf_counter() - t0)
     print(text)
     if not args.quick:
