@@ -88,7 +88,8 @@ def pretrain(run: RunDir, cfg: RunConfig) -> dict:
             if step % p.log_every == 0 or step == p.steps:
                 info = {k: float(v) for k, v in info.items()}
                 run.log({"stage": "pretrain", "step": step, **_ns("train", info)})
-                shown = {k: info[k] for k in ("wm_loss", "pi_q_mean") if k in info}
+                shown = {k.split("/")[-1]: info[k] for k in ("train/wm_loss", "train/pi_q_mean")
+                         if k in info}  # fmt: skip
                 bar.update(step - bar.count, **shown)
             if step % p.checkpoint_every == 0 or step == p.steps:
                 agent.save(latest, state, tcfg, {"sampler_rng": rng_state(rng)})
