@@ -43,7 +43,7 @@ class CircleTrack:
         off = self.r - np.hypot(xy[:, 0], xy[:, 1])  # positive = left (inside)
         return Projection(s_m=s, center_offset_m=off, raceline_s_m=s, raceline_offset_m=off)
 
-    def ray_distances(self, xy, yaw_rad, angles_rad, max_range_m=200.0):
+    def ray_distances(self, xy, yaw_rad, angles_rad, max_range_m=200.0, s_hint_m=None):
         ang = yaw_rad[:, None] + angles_rad[None]  # (N, K)
         d = np.stack([np.cos(ang), np.sin(ang)], -1)  # (N, K, 2)
         p = xy[:, None, :]

@@ -342,9 +342,7 @@ class RacingCore:
         st.s_m[idx] = s_new
         gap = -np.asarray(proj.raceline_offset_m, float)  # ACGym: negative on the left
         rl_s = np.asarray(proj.raceline_s_m, float)
-        rays = bucketed(
-            self.track.ray_distances, (xy, tel.yaw_rad), ob.RAY_ANGLES_RAD, ob.MAX_RAY_M
-        )  # (K, 11)
+        rays = bucketed(self._rays, (xy, tel.yaw_rad, s_new))  # (K, 11)
         curv = bucketed(
             self.track.raceline_curvature_ahead, (rl_s,), ob.CURVATURE_AHEAD_M
         )  # (K, 12)
@@ -386,6 +384,11 @@ class RacingCore:
             inside = bucketed(self.track.contains, (wheels[near], s_m[near]))
             out[near] = (~inside).sum(axis=1)
         return out
+
+    def _rays(self, xy: np.ndarray, yaw_rad: np.ndarray, s_m: np.ndarray) -> np.ndarray:
+        """ACGym's 11 border rays; the car's own s as the hint keeps them on its branch of
+        the track (Suzuka's crossing) and saves a second projection."""
+        return self.track.ray_distances(xy, yaw_rad, ob.RAY_ANGLES_RAD, ob.MAX_RAY_M, s_hint_m=s_m)
 
     def _store_telemetry(self, idx: np.ndarray | slice, tel: Telemetry) -> None:
         """Keep the latest telemetry of every car (rows `idx` updated)."""
