@@ -158,12 +158,10 @@ def test_uncertainty_forms_reduce_to_none_at_zero_coefficient_and_penalise_other
     task = wm.task_vector(CFG, jnp.int32(0), jnp.int32(1))
     key = jax.random.PRNGKey(6)
     values = {}
-    for form in ("none", "tdmpc2", "fowm"):
-        for coef in (0.0, 0.5):
-            cfg = CFG.replace(uncertainty=form, uncertainty_coef=coef)
-            values[form, coef] = np.asarray(
-                planner.estimate_value(params, cfg, z, actions, task, key)
-            )
+    variants = [("none", 0.0), ("tdmpc2", 0.0), ("tdmpc2", 0.5), ("fowm", 0.0), ("fowm", 0.5)]
+    for form, coef in variants:
+        cfg = CFG.replace(uncertainty=form, uncertainty_coef=coef)
+        values[form, coef] = np.asarray(planner.estimate_value(params, cfg, z, actions, task, key))
     for form in ("tdmpc2", "fowm"):
         np.testing.assert_allclose(values[form, 0.0], values["none", 0.0], rtol=1e-5, atol=1e-5)
         gap = values[form, 0.0] - values[form, 0.5]
