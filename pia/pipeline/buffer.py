@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 
-import pia
 from pia.pipeline.config import BufferConfig, RunConfig
 from pia.pipeline.rundir import RunDir, write_json_atomic
 from pia.progress import Progress
@@ -43,26 +42,6 @@ def track_vocab(cfg: RunConfig) -> list[str]:
     """Every track of the experiment, train and test, in a fixed order (one-hot slots)."""
     tracks = [*cfg.buffer.sim_tracks, *cfg.buffer.ode_tracks, cfg.finetune.track]
     return sorted(set(tracks))
-
-
-def _meta(spec: DatasetSpec, cfg: RunConfig, policy: str, seed: int, dynamics) -> object:
-    from pia.env.observation import LAYOUT_NAME
-    from pia.store import DatasetMeta
-
-    return DatasetMeta(
-        obs_layout=LAYOUT_NAME,
-        obs_dim=125,
-        act_dim=3,
-        action_semantics="acgym-delta-v1",
-        track_id=spec.track,
-        source_id=spec.source,
-        surface="optimal",
-        dynamics=spec.dynamics,
-        dynamics_digest=dynamics.params_digest(),
-        policy=policy,
-        seed=seed,
-        code_version=pia.__version__,
-    )
 
 
 def _driver_policy(core, b: BufferConfig):
@@ -100,7 +79,7 @@ def generate_dataset(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -
     """Generate (or finish generating) one dataset; episodes already committed are kept."""
     import gymnasium
 
-    from pia.collect import collect
+    from pia.collect import collect, racing_meta
     from pia.store import Dataset, DatasetWriter
 
     b = cfg.buffer
@@ -127,7 +106,8 @@ def generate_dataset(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -
                 f"reference_driver+noise{b.driver_noise}+random{b.random_action_prob}"
                 f"+bursts{b.burst_prob}x{b.burst_steps}"
             )
-            with DatasetWriter(path, _meta(spec, cfg, policy, seed, core.dynamics)) as writer:
+            meta = racing_meta(env, spec.source, policy, seed, track_id=spec.track)
+            with DatasetWriter(path, meta) as writer:
                 out = collect(env, _driver_policy(core, b), writer, num_episodes=n,
                               seed=seed + stats["episodes"])  # fmt: skip
         finally:

@@ -21,7 +21,7 @@ import jax
 import numpy as np
 
 from pia import checkpoint
-from pia.collect import EpisodeRecorder, VectorStepper
+from pia.collect import EpisodeRecorder, VectorStepper, racing_meta
 from pia.sac import agent
 from pia.sac.config import SACConfig
 from pia.sac.nstep import NStepAssembler
@@ -302,30 +302,6 @@ class Trainer:
         self.update_debt = float(meta["update_debt"])
         self.rng.bit_generator.state = meta["numpy_rng"]
         self.episodes, self.evals = list(meta["episodes"]), list(meta["evals"])
-
-
-def racing_meta(env, source_id: str, policy: str, seed: int, track_id: str | None = None, **extra):
-    """DatasetMeta for episodes of a `RacingVectorEnv` (track and dynamics read from its core)."""
-    import pia
-    from pia.env.observation import LAYOUT_NAME, OBS_DIM
-    from pia.store import DatasetMeta
-
-    core = env.unwrapped.core if hasattr(env, "unwrapped") else env.core
-    return DatasetMeta(
-        obs_layout=LAYOUT_NAME,
-        obs_dim=OBS_DIM,
-        act_dim=3,
-        action_semantics="acgym-delta-v1",
-        track_id=track_id or core.track.name,
-        source_id=source_id,
-        surface=core.cfg.surface,
-        dynamics=core.dynamics.name,
-        dynamics_digest=core.dynamics.params_digest(),
-        policy=policy,
-        seed=seed,
-        code_version=pia.__version__,
-        extra=extra,
-    )
 
 
 def generate_dataset(
