@@ -116,8 +116,8 @@ class FinetuneConfig:
     """Environment E of Algorithm 1: the target simulator (Assetto Corsa's role)."""
     episodes: int = 10
     """Online episodes N_ep."""
-    max_episode_steps: int = 1500
-    """Episode cap, steps at 25 Hz (the paper: 15,000)."""
+    max_episode_steps: int = 3000
+    """Episode cap, steps at 25 Hz (the paper: 15,000); long enough for a lap (a success)."""
     updates_per_step: float = 1.0
     """Updates after each episode per collected step (UTD 1, train-after-collect, Sec. 3.4)."""
     online_fraction: float = 0.5
@@ -210,7 +210,7 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
         agent=AgentConfig(preset="tiny", batch_size=256, num_samples=256, iterations=4,
                           discount=0.97),
         pretrain=PretrainConfig(steps=2000, checkpoint_every=250, log_every=50),
-        finetune=FinetuneConfig(track=test, episodes=5, max_episode_steps=750,
+        finetune=FinetuneConfig(track=test, episodes=5, max_episode_steps=3000,
                                 updates_per_step=0.5),
     )  # fmt: skip
     mini = RunConfig(
@@ -224,7 +224,7 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
         ),
         agent=AgentConfig(preset="small", batch_size=256, discount=0.99),
         pretrain=PretrainConfig(steps=20000, checkpoint_every=1000, log_every=200),
-        finetune=FinetuneConfig(track=test, episodes=10, max_episode_steps=1500),
+        finetune=FinetuneConfig(track=test, episodes=10, max_episode_steps=3000),
     )
     paper = RunConfig(
         name="paper",

@@ -114,17 +114,24 @@ def plot_run(run: RunDir, summaries: list[dict], out: Path, track_name: str) -> 
     return written
 
 
-def report(run: RunDir, plots: bool = True) -> dict:
-    """Write RUN/report/: appendix_e.md/.csv and (with matplotlib) the plots."""
+def report(run: RunDir, plots: bool = True, baselines: bool = True) -> dict:
+    """Write RUN/report/: appendix_e.md/.csv (the agent's row, then a random policy's and the
+    reference driver's on the same task) and (with matplotlib) the plots."""
     from pia.env.metrics import episode_metrics
 
     cfg = run.load_config()
     summaries = finetune_summaries(run)
     if not summaries:
         raise FileNotFoundError(f"no finetuning episodes in {run.episodes}: run finetune first")
+    from pia.pipeline.baselines import baseline_summaries
+
     metrics = episode_metrics(summaries)
     model = f"PIA-MBRL ({cfg.name}, {cfg.finetune.track}, {cfg.finetune.surface})"
-    md, path_csv = write_tables(run.report, [table_rows(model, metrics)])
+    rows = [table_rows(model, metrics)]
+    if baselines:
+        for name, eps in baseline_summaries(run, cfg).items():
+            rows.append(table_rows(f"{name} (same task)", episode_metrics(eps)))
+    md, path_csv = write_tables(run.report, rows)
     files = [md, path_csv]
     if plots:
         try:
