@@ -65,8 +65,17 @@ def plot_run(run: RunDir, summaries: list[dict], out: Path, track_name: str) -> 
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     axes[0].plot(eps, [s.get("episode_return", math.nan) for s in summaries], "o-")
     axes[0].set(xlabel="episode", ylabel="episode return", title="reward per episode")
-    axes[1].plot(eps, [s.get("best_lap_s", math.nan) for s in summaries], "o-")
+    laps = [s.get("best_lap_s") for s in summaries]
+    laps = [math.nan if v is None else float(v) for v in laps]
+    axes[1].plot(eps, laps, "o-")
+    if all(math.isnan(v) for v in laps):
+        axes[1].text(0.5, 0.5, "no completed lap yet", ha="center", va="center",
+                     transform=axes[1].transAxes)  # fmt: skip
+        axes[1].set_xlim(0.5, len(eps) + 0.5)
+        axes[1].set_yticks([])
     axes[1].set(xlabel="episode", ylabel="best lap in episode (s)", title="lap time")
+    for ax in axes:
+        ax.xaxis.get_major_locator().set_params(integer=True)
     fails = [int(s.get("reason") in ("crash", "low_speed")) for s in summaries]
     axes[2].step(eps, [sum(fails[: i + 1]) for i in range(len(fails))], where="post")
     first = next((s["episode"] + 1 for s in summaries if s.get("lap_count", 0) > 0), None)
@@ -74,6 +83,7 @@ def plot_run(run: RunDir, summaries: list[dict], out: Path, track_name: str) -> 
         axes[2].axvline(first, color="g", ls="--", label=f"first success: episode {first}")
         axes[2].legend(loc="upper left")
     axes[2].set(xlabel="episode", ylabel="cumulative failures", title="failures")
+    axes[2].yaxis.get_major_locator().set_params(integer=True)
     fig.tight_layout()
     path = out / "learning_curves.png"
     fig.savefig(path, dpi=110)
