@@ -203,13 +203,14 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
         buffer=BufferConfig(
             sim_tracks=tuple(train_tracks[:3]),
             ode_tracks=(test,),
-            episodes=4,
-            num_envs=4,
+            episodes=8,
+            num_envs=8,
             max_episode_steps=750,
+            burst_prob=0.005,
         ),
         agent=AgentConfig(preset="tiny", batch_size=256, num_samples=256, iterations=4,
                           discount=0.97),
-        pretrain=PretrainConfig(steps=2000, checkpoint_every=250, log_every=50),
+        pretrain=PretrainConfig(steps=10000, checkpoint_every=1000, log_every=250),
         finetune=FinetuneConfig(track=test, episodes=5, max_episode_steps=3000,
                                 updates_per_step=0.5),
     )  # fmt: skip
