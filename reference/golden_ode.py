@@ -16,12 +16,12 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from pia.checkpoint import git_commit
 from pia.dynamics import ode, ode_simplified
 from pia.dynamics._car import LOW_SPEED, STATE_FIELDS
 from pia.dynamics._scenarios import (
@@ -39,16 +39,6 @@ GOLDEN_DIR = ROOT / "golden" / "ode"
 MODELS = {"ode": ode, "ode_simplified": ode_simplified}
 FORMAT = "pia-golden-ode-v1"
 STATE_UNITS = ("m", "m", "rad", "m/s", "m/s", "rad/s")
-
-
-def _git_commit() -> str:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
-        )
-        return out.stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def sidecar(model_name: str, scenario, shapes: dict) -> dict:
@@ -74,7 +64,7 @@ def sidecar(model_name: str, scenario, shapes: dict) -> dict:
             "transcendentals between NumPy builds, grown over the horizon, are tolerated",
         },
         "versions": {"python": platform.python_version(), "numpy": np.__version__},
-        "git_commit": _git_commit(),
+        "git_commit": git_commit(ROOT),
     }
 
 

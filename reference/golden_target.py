@@ -16,12 +16,12 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from pia.checkpoint import git_commit
 from pia.dynamics import target_scenarios as sc
 from pia.dynamics.target import TargetDynamics
 from pia.dynamics.target_model import STATE_FIELDS
@@ -111,16 +111,6 @@ def replay(golden: dict[str, np.ndarray]) -> np.ndarray:
     return sc.replay(dyn, golden["states"][0], golden["controls"], golden["grip"])
 
 
-def _git_commit() -> str:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
-        )
-        return out.stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def sidecar(arrays: dict[str, np.ndarray]) -> dict:
     dyn = TargetDynamics(backend="numpy")
     return {
@@ -150,7 +140,7 @@ def sidecar(arrays: dict[str, np.ndarray]) -> dict:
             "tolerated; any change of an equation or parameter exceeds them",
         },
         "versions": {"python": platform.python_version(), "numpy": np.__version__},
-        "git_commit": _git_commit(),
+        "git_commit": git_commit(ROOT),
     }
 
 

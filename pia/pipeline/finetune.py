@@ -156,8 +156,9 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
                     write_json_atomic(_episode_path(run, k), summary)
                     writer.add_episode(*trans)
                     run.log({"stage": "finetune", "episode": k, **_episode_metrics(summary)})
-                n_steps = Dataset.open(online_path).episode(k)["action"].shape[0]
-                online = sequence_sampler([Dataset.open(online_path)], cfg, tcfg.horizon)
+                online_ds = Dataset.open(online_path)
+                n_steps = online_ds.episode(k)["action"].shape[0]
+                online = sequence_sampler([online_ds], cfg, tcfg.horizon)
                 mixed = BalancedSampler(offline, online, fraction=1.0 - f.online_fraction)
                 info = {}
                 for _ in range(math.ceil(n_steps * f.updates_per_step)):

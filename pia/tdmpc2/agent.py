@@ -236,6 +236,19 @@ def update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2St
     return update_jit(state, cfg, check_batch(batch, cfg, obs_dim, act_dim))
 
 
+def _obs_and_task(cfg: TDMPC2Config, obs_dim: int, obs, track_id, source_id):
+    """Checked (E, D) float32 observations and their (E, task_dim) conditioning vectors."""
+    obs = np.asarray(obs, np.float32)
+    E = obs.shape[0] if obs.ndim == 2 else -1
+    obs = _finite("obs", obs, (E, obs_dim))
+    task = wm.task_vector(
+        cfg,
+        _ids("track_id", track_id, cfg.num_tracks, E),
+        _ids("source_id", source_id, cfg.num_sources, E),
+    )
+    return obs, task
+
+
 def initial_mean(cfg: TDMPC2Config, num_envs: int, act_dim: int) -> np.ndarray:
     """(E, H, A) zeros: the warm start before the first plan."""
     return np.zeros((num_envs, cfg.horizon, act_dim), np.float32)
@@ -261,14 +274,8 @@ def act(
         (state, PlanOutput(action (E, A) in [-1, 1], mean, std, value)).
     """
     obs_dim, act_dim = dims(state, cfg)
-    obs = np.asarray(obs, np.float32)
-    E = obs.shape[0] if obs.ndim == 2 else -1
-    obs = _finite("obs", obs, (E, obs_dim))
-    task = wm.task_vector(
-        cfg,
-        _ids("track_id", track_id, cfg.num_tracks, E),
-        _ids("source_id", source_id, cfg.num_sources, E),
-    )
+    obs, task = _obs_and_task(cfg, obs_dim, obs, track_id, source_id)
+    E = obs.shape[0]
     prev_mean = _finite("prev_mean", prev_mean, (E, cfg.horizon, act_dim))
     is_first = np.asarray(is_first, bool).reshape(E)
     key, k_plan = jax.random.split(state.key)
@@ -292,14 +299,7 @@ def act_policy(
     """Act from the policy prior alone ([T] `mpc=false`): sampled when exploring, tanh(mu)
     otherwise. Much cheaper than `act`; (E, D) observations -> (E, A) actions in [-1, 1]."""
     obs_dim, _ = dims(state, cfg)
-    obs = np.asarray(obs, np.float32)
-    E = obs.shape[0] if obs.ndim == 2 else -1
-    obs = _finite("obs", obs, (E, obs_dim))
-    task = wm.task_vector(
-        cfg,
-        _ids("track_id", track_id, cfg.num_tracks, E),
-        _ids("source_id", source_id, cfg.num_sources, E),
-    )
+    obs, task = _obs_and_task(cfg, obs_dim, obs, track_id, source_id)
     key, k_pi = jax.random.split(state.key)
     action = policy_action(state.params, cfg, obs, task, jnp.bool_(explore), k_pi)
     return state._replace(key=key), action
