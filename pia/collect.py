@@ -130,6 +130,22 @@ class EpisodeRecorder:
         for i in np.flatnonzero(step.started):
             self._start(i, step.obs[i])
 
+    def flush_open(self) -> None:
+        """Commit every open episode as truncated (the step budget ended mid-episode), so
+        a generator's last, usually best, episodes are not lost."""
+        for i in range(self.num_envs):
+            if self._rew[i]:
+                self.writer.add_episode(
+                    np.stack(self._obs[i]),
+                    np.stack(self._act[i]),
+                    np.asarray(self._rew[i], np.float32),
+                    False,
+                    True,
+                )
+                self.episodes_written += 1
+                self.transitions_written += len(self._rew[i])
+                self._start(i, self._obs[i][-1])
+
 
 def collect(
     env: gym.vector.VectorEnv,

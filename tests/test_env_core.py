@@ -252,6 +252,29 @@ def test_random_start_is_seeded_and_on_the_line():
     assert info["lap_count"] == 0 and not a.state.timing[0]
 
 
+@pytest.mark.parametrize("prob", [0.0, 0.5, 1.0])
+def test_mixed_start_puts_a_seeded_share_at_rest_on_the_line(prob):
+    core = core_on_circle(n=64, start="mixed", mixed_line_prob=prob)
+    core.seed(list(range(64)))
+    _, _, speed, on_line = core.start_poses(np.arange(64))
+    np.testing.assert_array_equal(speed == 0.0, on_line)  # on the line = at rest
+    core.seed(list(range(64)))
+    core.reset()
+    # the same draws again: the cars on the line are timed from t = 0, at s = 0
+    np.testing.assert_array_equal(core.state.timing, on_line)
+    np.testing.assert_allclose(core.state.s_m[on_line], 0.0, atol=1e-6)
+    n = int(on_line.sum())
+    assert {0.0: n == 0, 1.0: n == 64, 0.5: 20 <= n <= 44}[prob]
+    again = core_on_circle(n=64, start="mixed", mixed_line_prob=prob)
+    again.seed(list(range(64)))
+    np.testing.assert_array_equal(again.reset(), core.state.obs)
+
+
+def test_mixed_line_prob_is_validated():
+    with pytest.raises(ValueError, match="mixed_line_prob"):
+        EnvConfig(start="mixed", mixed_line_prob=1.5)
+
+
 def test_bucketed_pads_to_powers_of_two_and_cuts_back():
     from pia.env.core import bucket_size, bucketed
 

@@ -115,3 +115,27 @@ def test_training_records_every_episode_to_the_store(tmp_path):
     # Actions are stored in env units (Pendulum: +-2 N m).
     acts = np.concatenate([ds.episode(i)["action"] for i in range(2)])
     assert np.abs(acts).max() > 1.0 and np.abs(acts).max() <= 2.0
+
+
+def test_flush_open_keeps_every_env_step(tmp_path):
+    """At the end of a generator run the open episodes are committed as truncated: the
+    dataset then holds every transition SAC collected, not only finished episodes."""
+    meta = DatasetMeta(
+        obs_layout="pendulum-v1",
+        obs_dim=3,
+        act_dim=1,
+        action_semantics="torque-2nm",
+        track_id="none",
+        source_id="sac",
+    )
+    with DatasetWriter(tmp_path / "d", meta) as w:
+        rec = EpisodeRecorder(w, 2)
+        t = Trainer(_env(), CFG, TrainConfig(total_env_steps=500), recorder=rec)
+        t.run()
+        finished = rec.episodes_written
+        rec.flush_open()
+    ds = Dataset.open(tmp_path / "d")
+    assert finished == 2 and ds.num_episodes == 4  # 2 x 200 finished + 2 open of 50
+    assert sum(len(ds.episode(i)["action"]) for i in range(4)) == t.env_steps == 500
+    tail = [ds.episode(i) for i in (2, 3)]
+    assert all(e["truncated"] and not e["terminated"] for e in tail)

@@ -14,7 +14,7 @@ LOW_SPEED_RULES: dict[str, tuple[float, float]] = {
 """Low-speed termination (threshold m/s, duration s): the paper's "< 5 km/h for > 2 s"
 (Appendix B.3, E) or ACGym code's 1 m/s for 10 s (TERMINAL_LIMIT_PROGRESS_SPEED/JUDGE_TIMEOUT)."""
 
-START_MODES = ("line", "flying", "random")
+START_MODES = ("line", "flying", "random", "mixed")
 
 REASONS = ("", "crash", "low_speed", "time_limit")
 """Episode end reasons ('' while running), coded 0..3 in the core's state."""
@@ -46,9 +46,13 @@ class EnvConfig:
     start: str = "line"
     """'line': on the racing line at the start line, at rest. 'flying': the same place at
     the reference-profile speed (lap 1 is a flying lap: evaluation, lap-time tables).
-    'random': a seeded random point on the racing line at a feasible speed (data generation)."""
+    'random': a seeded random point on the racing line at a feasible speed (data generation).
+    'mixed': per reset, 'line' with probability `mixed_line_prob`, else 'random' (data that
+    covers the standing start that finetuning episodes begin with, and the whole lap)."""
     random_start_speed_frac: tuple[float, float] = (0.4, 0.8)
     """'random' start: speed drawn uniformly in this fraction of the reference speed profile."""
+    mixed_line_prob: float = 0.5
+    """'mixed' start: probability that a reset starts at rest on the start line."""
     actions: ActionConfig = field(default_factory=ActionConfig)
     """Delta-action integration (pia.env.actions)."""
 
@@ -65,6 +69,8 @@ class EnvConfig:
             raise ValueError(f"max_episode_steps must be >= 1, got {self.max_episode_steps}")
         if not 1 <= self.wheels_out_limit <= 4:
             raise ValueError(f"wheels_out_limit must be in 1..4, got {self.wheels_out_limit}")
+        if not 0.0 <= self.mixed_line_prob <= 1.0:
+            raise ValueError(f"mixed_line_prob must be in [0, 1], got {self.mixed_line_prob}")
         lo, hi = self.random_start_speed_frac
         if not 0.0 <= lo <= hi:
             raise ValueError(f"random_start_speed_frac must be 0 <= lo <= hi, got {(lo, hi)}")

@@ -199,22 +199,25 @@ class RacingCore:
         """Feasible speed (K,) at racing-line arclengths: the mu = 1.0 reference profile."""
         return np.interp(rl_s_m, self._rl_s, self._rl_vref, period=self._rl_len)
 
-    def start_poses(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Start xy (K, 2), yaw (K,), speed (K,) of cars `idx` (cfg.start)."""
-        k = len(idx)
-        if self.cfg.start in ("line", "flying"):
-            line = self.track.project(np.asarray(self.track.start_xy, float)[None], None)
-            rl_s = np.repeat(line.raceline_s_m, k)
-            speed = np.zeros(k)
-            if self.cfg.start == "flying":
-                speed = self._vref(rl_s)
+    def start_poses(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Start xy (K, 2), yaw (K,), speed (K,) of cars `idx` (cfg.start), and on_line (K,):
+        True for cars placed on the start line (their lap 1 is timed from t = 0)."""
+        k, mode = len(idx), self.cfg.start
+        line = self.track.project(np.asarray(self.track.start_xy, float)[None], None)
+        line_s = np.repeat(line.raceline_s_m, k)
+        if mode in ("line", "flying"):
+            rl_s, on_line = line_s, np.ones(k, dtype=bool)
+            speed = self._vref(rl_s) if mode == "flying" else np.zeros(k)
         else:
-            u = np.array([self.rngs[i].random(2) for i in idx]).reshape(k, 2)  # (K, 2)
+            n_u = 3 if mode == "mixed" else 2  # 'random' draws exactly what it always drew
+            u = np.array([self.rngs[i].random(n_u) for i in idx]).reshape(k, n_u)  # (K, n_u)
             rl_s = u[:, 0] * self._rl_len
             lo, hi = self.cfg.random_start_speed_frac
             speed = (lo + (hi - lo) * u[:, 1]) * self._vref(rl_s)
+            on_line = u[:, 2] < self.cfg.mixed_line_prob if mode == "mixed" else np.zeros(k, bool)
+            rl_s, speed = np.where(on_line, line_s, rl_s), np.where(on_line, 0.0, speed)
         xy, yaw = self._raceline_pose(rl_s)
-        return xy, yaw, speed
+        return xy, yaw, speed, on_line
 
     def start_gear(self, speed_mps: np.ndarray) -> np.ndarray:
         """Lowest gear whose engine speed at `speed_mps` is below 6500 rpm (C.5 rpm formula)."""
@@ -228,7 +231,7 @@ class RacingCore:
         """Reset cars `idx` (default all) to a start state; returns observations (N, 125)."""
         idx = np.arange(self.n) if idx is None else np.asarray(idx, dtype=np.int64)
         st, fresh = self.state, self._empty_state()
-        xy, yaw, speed = self.start_poses(idx)
+        xy, yaw, speed, on_line = self.start_poses(idx)
         for name in vars(fresh):
             value = getattr(fresh, name)
             if isinstance(value, np.ndarray):
@@ -237,13 +240,11 @@ class RacingCore:
         st.gear[idx] = self.start_gear(speed)
         proj = bucketed(self.track.project, (xy, None))
         s0 = np.asarray(proj.s_m, float)
-        if self.cfg.start in ("line", "flying"):  # lap 1 is timed from t = 0 at the line
-            su = laps.wrap_delta(s0, self.length_m)
-            st.next_line_m[idx] = self.length_m
-            st.timing[idx] = True
-        else:  # out-lap: the first crossing starts the clock
-            su = s0
-            st.next_line_m[idx] = self.length_m
+        # on the line, lap 1 is timed from t = 0; elsewhere (out-lap) the first crossing
+        # starts the clock
+        su = np.where(on_line, laps.wrap_delta(s0, self.length_m), s0)
+        st.next_line_m[idx] = self.length_m
+        st.timing[idx] = on_line
         st.s_m[idx], st.su_m[idx], st.su_start_m[idx] = s0, su, su
         self._observe(idx, first=True)
         return st.obs

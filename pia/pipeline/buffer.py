@@ -137,7 +137,8 @@ def _generate_sac(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -> d
         track=spec.track,
         dynamics=spec.dynamics,
         max_episode_steps=b.max_episode_steps,
-        start="random",
+        start="mixed",
+        mixed_line_prob=b.line_start_fraction,
     )
     try:
         return sac_generate(

@@ -45,7 +45,8 @@ class BufferConfig:
     """Length of a random-action burst, steps (0.24 s at 25 Hz)."""
     line_start_fraction: float = 0.5
     """Share of episodes started at rest on the start line (as finetuning starts); the rest
-    start at random points of the lap at a feasible speed, for coverage of the whole lap."""
+    start at random points of the lap at a feasible speed, for coverage of the whole lap.
+    Generator 'sac': the probability of a line start per reset (env start 'mixed')."""
     sac_steps: int = 20000
     """Environment steps of SAC per dataset (generator 'sac')."""
     sim_fraction: float = 1.0

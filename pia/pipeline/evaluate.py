@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pia.pipeline.buffer import track_vocab
+from pia.pipeline.buffer import SOURCES, track_vocab
 from pia.pipeline.config import RunConfig
-from pia.pipeline.finetune import make_env, run_episode
+from pia.pipeline.finetune import make_env, run_episode, source_name
 from pia.pipeline.rundir import RunDir, write_json_atomic
 from pia.progress import Progress
 
@@ -34,7 +34,14 @@ def evaluate(run: RunDir, cfg: RunConfig, checkpoint: Path | None = None) -> dic
         with Progress(f.eval_episodes * f.max_episode_steps, "eval") as bar:
             for k in range(f.eval_episodes):
                 state, _, summary = run_episode(
-                    env, state, tcfg, track_id, seed=10_000_019 + k, explore=False, bar=bar
+                    env,
+                    state,
+                    tcfg,
+                    track_id,
+                    SOURCES.index(source_name(cfg)),
+                    seed=10_000_019 + k,
+                    explore=False,
+                    bar=bar,
                 )
                 summaries.append({"episode": k, **summary})
     finally:

@@ -32,7 +32,11 @@ from pia.pipeline.pretrain import (
 from pia.pipeline.rundir import RunDir, write_json_atomic
 from pia.progress import Progress
 
-SOURCE_ID = SOURCES.index("target")
+
+def source_name(cfg: RunConfig) -> str:
+    """Source id of the online episodes: 'target' for the target simulator (Assetto Corsa's
+    role), 'ode' when finetuning runs in an ODE environment (e.g. the ODE-only checks)."""
+    return "target" if cfg.finetune.dynamics == "target" else "ode"
 
 
 def make_env(cfg: RunConfig):
@@ -47,7 +51,9 @@ def make_env(cfg: RunConfig):
     )
 
 
-def run_episode(env, state, tcfg, track_id: int, seed: int, explore: bool, bar=None):
+def run_episode(
+    env, state, tcfg, track_id: int, source_id: int, seed: int, explore: bool, bar=None
+):
     """Drive one episode with the planner. Returns (state, transitions, summary)."""
     from pia.tdmpc2 import agent
 
@@ -58,7 +64,7 @@ def run_episode(env, state, tcfg, track_id: int, seed: int, explore: bool, bar=N
     terminated = truncated = False
     while not (terminated or truncated):
         state, out = agent.act(
-            state, tcfg, obs[None], [track_id], [SOURCE_ID], mean, first, explore=explore
+            state, tcfg, obs[None], [track_id], [source_id], mean, first, explore=explore
         )
         mean, first = np.asarray(out.mean), np.zeros(1, bool)
         action = np.asarray(out.action, np.float32)[0]
@@ -97,7 +103,7 @@ def _online_writer(run: RunDir, cfg: RunConfig, dynamics_digest: str):
         act_dim=ACT_DIM,
         action_semantics="acgym-delta-v1",
         track_id=f.track,
-        source_id="target",
+        source_id=source_name(cfg),
         surface=f.surface,
         dynamics=f.dynamics,
         dynamics_digest=dynamics_digest,
@@ -135,6 +141,7 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
     if f.track not in vocab:
         raise ValueError(f"finetune.track {f.track!r} is not in the experiment's tracks {vocab}")
     track_id = vocab.index(f.track)
+    source_id = SOURCES.index(source_name(cfg))
     offline = sequence_sampler(open_offline(run, cfg.seed), cfg, tcfg.horizon)
     env = make_env(cfg)
     writer = _online_writer(run, cfg, env.core.dynamics.params_digest())
@@ -150,7 +157,13 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
                 )
                 if committed <= k:  # collect episode k (again, if a crash lost it)
                     state, trans, summary = run_episode(
-                        env, state, tcfg, track_id, seed=cfg.seed * 100_003 + k, explore=True
+                        env,
+                        state,
+                        tcfg,
+                        track_id,
+                        source_id,
+                        seed=cfg.seed * 100_003 + k,
+                        explore=True,
                     )
                     summary = {"episode": k, **summary}
                     write_json_atomic(_episode_path(run, k), summary)

@@ -22,6 +22,7 @@ import numpy as np
 
 from pia import checkpoint
 from pia.collect import EpisodeRecorder, VectorStepper, racing_meta
+from pia.progress import Progress
 from pia.sac import agent
 from pia.sac.config import SACConfig
 from pia.sac.nstep import NStepAssembler
@@ -215,9 +216,11 @@ class Trainer:
         self,
         checkpoint_path: str | Path | None = None,
         stop_after_eval: Callable[[dict], bool] | None = None,
+        progress: Progress | None = None,
     ) -> None:
         """Train until `total_env_steps` (or `max_wall_s`, or `stop_after_eval(eval_row)`
-        returns True); checkpoint every `checkpoint_interval` and at the end."""
+        returns True); checkpoint every `checkpoint_interval` and at the end. `progress`
+        (a pia.progress bar over env steps) is advanced as steps are taken."""
         t0 = time.perf_counter()
         self.stopped = "budget"
         self._reset_env()
@@ -230,6 +233,8 @@ class Trainer:
             before = self.env_steps
             self._env_step()
             metrics = self._updates(self.env_steps - before)
+            if progress is not None:
+                progress.update(self.env_steps - before, episodes=len(self.episodes))
             if self.env_steps >= next_log and metrics is not None:
                 row = {k: float(v) for k, v in metrics.items()}
                 row.update(
@@ -318,9 +323,10 @@ def generate_dataset(
     checkpoint_path: str | Path | None = None,
 ) -> dict:
     """The paper's dataset generator (Sec. 4.1): train SAC from scratch in `env` for `steps`
-    env steps and log every finished episode to the dataset at `path` (track and source ids
-    in its meta). With `checkpoint_path`, an existing checkpoint is resumed first (episodes
-    restart; episodes already in the dataset stay). Returns counts and the mean return."""
+    env steps and log every finished episode (at the end also the open ones, as truncated)
+    to the dataset at `path` (track and source ids in its meta). With `checkpoint_path`, an
+    existing checkpoint is resumed first (episodes restart; episodes already in the dataset
+    stay). Returns counts and the mean return."""
     from pia.store import DatasetWriter
 
     cfg = cfg or SACConfig()
@@ -341,7 +347,10 @@ def generate_dataset(
         trainer = Trainer(env, cfg, tcfg, recorder=recorder)
         if checkpoint_path and Path(checkpoint_path).with_suffix(".json").exists():
             trainer.restore(checkpoint_path)
-        trainer.run(checkpoint_path)
+        label = f"sac {track_id or ''}".strip()
+        with Progress(steps, label, initial=trainer.env_steps) as bar:
+            trainer.run(checkpoint_path, progress=bar)
+        recorder.flush_open()
     returns = [e["return"] for e in trainer.episodes]
     return {
         "episodes": recorder.episodes_written,

@@ -1,0 +1,144 @@
+"""Evidence: TD-MPC2 checkpoints of a run directory drive better than a random policy (issue 8).
+
+Loads checkpoints of a pipeline run (`cli.py run ...`: e.g. `pretrained` and
+`finetune-latest`) and drives each, without exploration noise, on `--cars` cars at once from
+the same seeded starts (`--start line`: at rest on the start line, as finetuning starts;
+`random`: seeded random points of the racing line at speed), beside a uniformly random
+policy and the reference driver on the same starts. Reports per policy: mean and median
+distance driven, full laps driven (distance >= track length before an incident), timed laps,
+best lap, mean return, and how the episodes ended. Writes the table as JSON with `--out`.
+
+    python bench/tdmpc2_racing.py --run-dir runs/ode-sac --start random --cars 8
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from pia.env.driver import ReferenceDriver, drive
+from pia.env.vector import RacingVectorEnv
+from pia.pipeline.buffer import SOURCES, track_vocab
+from pia.pipeline.config import RunConfig
+from pia.pipeline.finetune import source_name
+
+
+def planner_policy(path: Path, cfg: RunConfig, num_cars: int, policy_prior: bool = False):
+    """policy(core) -> actions (N, 3): the checkpoint's MPPI planner (or its policy prior
+    pi with `policy_prior`), no exploration noise, one warm start per car."""
+    from pia.tdmpc2 import agent
+
+    state, tcfg = agent.load(path)
+    track_ids = [track_vocab(cfg).index(cfg.finetune.track)] * num_cars
+    source_ids = [SOURCES.index(source_name(cfg))] * num_cars
+    box = {"state": state, "mean": agent.initial_mean(tcfg, num_cars, 3), "first": True}
+
+    def policy(core) -> np.ndarray:
+        obs = core.state.obs.astype(np.float32)
+        if policy_prior:
+            box["state"], action = agent.act_policy(
+                box["state"], tcfg, obs, track_ids, source_ids, explore=False
+            )
+            return np.asarray(action, np.float64)
+        first = np.full(num_cars, box["first"])
+        box["state"], out = agent.act(
+            box["state"], tcfg, obs, track_ids, source_ids, box["mean"], first, explore=False
+        )
+        box["mean"], box["first"] = np.asarray(out.mean), False
+        return np.asarray(out.action, np.float64)
+
+    return policy
+
+
+def random_policy(seed: int):
+    rng = np.random.default_rng(seed)
+    return lambda core: rng.uniform(-1.0, 1.0, (core.num_cars, 3))
+
+
+def driver_policy(core):
+    driver = ReferenceDriver(core.track)
+    return driver.act
+
+
+def summarise(infos: list[dict], length_m: float) -> dict:
+    dist = np.array([i["distance_m"] for i in infos])
+    best = [i["best_lap_s"] for i in infos if i["best_lap_s"] is not None]
+    reasons: dict[str, int] = {}
+    for i in infos:
+        reasons[i["reason"]] = reasons.get(i["reason"], 0) + 1
+    return {
+        "distance_mean_m": float(dist.mean()),
+        "distance_median_m": float(np.median(dist)),
+        "full_laps_driven": int(np.sum(dist >= length_m)),
+        "timed_laps": int(sum(i["lap_count"] for i in infos)),
+        "best_lap_s": min(best) if best else None,
+        "return_mean": float(np.mean([i["episode_return"] for i in infos])),
+        "reasons": reasons,
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--run-dir", required=True)
+    p.add_argument("--checkpoints", nargs="*", default=["pretrained", "finetune-latest"])
+    p.add_argument("--cars", type=int, default=8)
+    p.add_argument("--start", default="line", help="line | random")
+    p.add_argument("--max-steps", type=int, default=1500)
+    p.add_argument("--seed", type=int, default=12345)
+    p.add_argument("--policy-prior", action="store_true", help="also drive pi directly")
+    p.add_argument("--out", default=None, help="write the table as JSON here")
+    args = p.parse_args()
+
+    run = Path(args.run_dir)
+    cfg = RunConfig.from_dict(json.loads((run / "config.json").read_text()))
+    f = cfg.finetune
+    env = RacingVectorEnv(
+        num_envs=args.cars,
+        track=f.track,
+        dynamics=f.dynamics,
+        surface=f.surface,
+        max_episode_steps=args.max_steps,
+        start=args.start,
+    )
+    core = env.core
+    policies = {"random policy": random_policy(args.seed), "reference driver": None}
+    for name in args.checkpoints:
+        path = run / "checkpoints" / name
+        if not path.with_suffix(".json").exists():
+            print(f"skipping {name}: {path}.json not found")
+            continue
+        policies[f"tdmpc2 {name} (MPPI)"] = planner_policy(path, cfg, args.cars)
+        if args.policy_prior:
+            policies[f"tdmpc2 {name} (pi)"] = planner_policy(path, cfg, args.cars, True)
+    print(
+        f"track {f.track} ({core.length_m:.0f} m), dynamics {f.dynamics}, start {args.start}, "
+        f"{args.cars} cars, cap {args.max_steps} steps"
+    )
+    header = f"{'policy':34s} {'mean m':>8s} {'median m':>9s} {'laps':>5s} {'timed':>6s} "
+    print(header + f"{'best lap':>9s} {'return':>8s}  ends")
+    rows = {}
+    for name, policy in policies.items():
+        core.seed([args.seed + i for i in range(args.cars)])
+        core.reset()
+        if policy is None:
+            policy = driver_policy(core)
+        infos = drive(core, policy, args.max_steps, reset=False)
+        s = rows[name] = summarise(infos, core.length_m)
+        lap = f"{s['best_lap_s']:.2f}" if s["best_lap_s"] else "-"
+        print(
+            f"{name:34s} {s['distance_mean_m']:8.0f} {s['distance_median_m']:9.0f} "
+            f"{s['full_laps_driven']:5d} {s['timed_laps']:6d} {lap:>9s} "
+            f"{s['return_mean']:8.1f}  {s['reasons']}",
+            flush=True,
+        )
+    env.close()
+    if args.out:
+        blob = {"args": vars(args), "track": f.track, "dynamics": f.dynamics, "rows": rows}
+        Path(args.out).write_text(json.dumps(blob, indent=1))
+
+
+if __name__ == "__main__":
+    main()
