@@ -3,22 +3,31 @@
 Each dataset is one (source, track) pair: 'target' data from the target simulator (the
 paper's Assetto Corsa datasets) and 'ode' data from the ODE (the synthetic datasets). Both
 are generated through the same environment interface and stored in the same format
-(Section 3.3), so learners see no difference except the source id.
+(Section 3.3), so learners see no difference except the source id. Existing datasets
+(`buffer.datasets`: recorded AC data, `cli.py sac` output, an earlier run's datasets) join
+B_offline as they are, after checks that they fit (layout, action semantics, source id).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pia.pipeline.config import BufferConfig, RunConfig
+from pia.pipeline.config import BufferConfig, RunConfig, parse_dataset
 from pia.pipeline.rundir import RunDir, write_json_atomic
 from pia.progress import Progress
 
+if TYPE_CHECKING:
+    from pia.store import DatasetMeta
+
 SOURCES = ("ode", "target")
 """Source-id vocabulary: index 0 = ODE (synthetic), 1 = target simulator (Section 3.4)."""
+ACTION_SEMANTICS = "acgym-delta-v1"
+"""Action convention of every dataset the pipeline writes (pia.collect.racing_meta, the
+online buffer) and of the planner's actions; other datasets must use it too."""
 
 
 @dataclass(frozen=True)
@@ -38,9 +47,86 @@ def dataset_specs(cfg: BufferConfig) -> list[DatasetSpec]:
     return sims + odes
 
 
+@dataclass(frozen=True)
+class ExternalDataset:
+    """An entry of `buffer.datasets`, resolved and checked from its manifest."""
+
+    path: Path
+    """Absolute path (relative entries are resolved against the working directory)."""
+    fraction: float
+    meta: DatasetMeta
+    episodes: int
+    """Committed episodes when it was read."""
+
+
+def external_datasets(cfg: BufferConfig) -> list[ExternalDataset]:
+    """The datasets of `buffer.datasets`, in order, each read from its manifest (cheap) and
+    checked by `check_external`; a missing one is a FileNotFoundError naming the fix."""
+    from pia.store.schema import MANIFEST, read_manifest
+
+    out, seen = [], {}
+    for entry in cfg.datasets:
+        given, fraction = parse_dataset(entry)
+        path = Path(given).expanduser().resolve()
+        if not (path / MANIFEST).is_file():
+            raise FileNotFoundError(
+                f"buffer.datasets: {path} (from {entry!r}) is not a pia dataset (no {MANIFEST}); "
+                f"fix the path (relative paths are relative to the working directory "
+                f"{Path.cwd()}) or drop the entry"
+            )
+        if path in seen:
+            raise ValueError(
+                f"buffer.datasets: {entry!r} and {seen[path]!r} are the same dataset {path}; "
+                "list it once (use its fraction for less of it)"
+            )
+        seen[path] = entry
+        meta, counts, _ = read_manifest(path)
+        check_external(path, meta, counts.episodes, fraction)
+        out.append(ExternalDataset(path, fraction, meta, counts.episodes))
+    return out
+
+
+def check_external(path: Path, meta: DatasetMeta, episodes: int, fraction: float = 1.0) -> None:
+    """Refuse a dataset that cannot join B_offline, with a ValueError naming the dataset, what
+    was found and what the pipeline expects."""
+    from pia.env.observation import LAYOUT_NAME, OBS_DIM
+
+    found = (meta.obs_layout, meta.obs_dim, meta.act_dim)
+    if found != (LAYOUT_NAME, OBS_DIM, 3):
+        raise ValueError(
+            f"buffer.datasets: {path} has observation layout {meta.obs_layout!r} "
+            f"(obs_dim {meta.obs_dim}, act_dim {meta.act_dim}); the pipeline needs "
+            f"{LAYOUT_NAME!r} (obs_dim {OBS_DIM}, act_dim 3, pia.env.observation): convert "
+            "the observations or drop the entry"
+        )
+    if meta.action_semantics != ACTION_SEMANTICS:
+        raise ValueError(
+            f"buffer.datasets: {path} has action semantics {meta.action_semantics!r}; the "
+            f"pipeline's datasets and planner use {ACTION_SEMANTICS!r}: convert the actions "
+            "or drop the entry"
+        )
+    if meta.source_id not in SOURCES:
+        raise ValueError(
+            f"buffer.datasets: {path} has source_id {meta.source_id!r}; allowed: "
+            f"{list(SOURCES)} (simulator or Assetto Corsa data: 'target', synthetic: 'ode')"
+        )
+    if episodes < 1:
+        raise ValueError(
+            f"buffer.datasets: {path} holds no committed episodes; record some or drop the entry"
+        )
+    if round(fraction * episodes) < 1:
+        raise ValueError(
+            f"buffer.datasets: fraction {fraction:g} of the {episodes} episodes of {path} "
+            "keeps none; raise the fraction"
+        )
+
+
 def track_vocab(cfg: RunConfig) -> list[str]:
-    """Every track of the experiment, train and test, in a fixed order (one-hot slots)."""
-    tracks = [*cfg.buffer.sim_tracks, *cfg.buffer.ode_tracks, cfg.finetune.track]
+    """Every track of the experiment (generated datasets, `buffer.datasets`, the finetuning
+    track), sorted (one-hot slots, fixed before pretraining). Reads the manifests of
+    `buffer.datasets` for their track ids: a missing or unfit one raises here."""
+    external = [e.meta.track_id for e in external_datasets(cfg.buffer)]
+    tracks = [*cfg.buffer.sim_tracks, *cfg.buffer.ode_tracks, *external, cfg.finetune.track]
     return sorted(set(tracks))
 
 
@@ -155,13 +241,19 @@ def _generate_sac(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -> d
 
 
 def build_buffer(run: RunDir, cfg: RunConfig) -> list[dict]:
-    """Generate every dataset of `cfg.buffer` that is not complete yet, then write
-    RUN/buffer.json listing B_offline (path, source, track, fraction)."""
+    """Check the datasets of `buffer.datasets`, generate every dataset of `cfg.buffer` that
+    is not complete yet, then write RUN/buffer.json listing B_offline (path, source, track,
+    fraction; generated paths relative to the run root, `buffer.datasets` ones absolute
+    with "external": true)."""
     specs = dataset_specs(cfg.buffer)
-    if not specs:
-        raise ValueError("buffer: no datasets configured (set buffer.sim_tracks/ode_tracks)")
+    externals = _open_externals(run, specs, cfg.buffer)
+    if not specs and not externals:
+        raise ValueError(
+            "buffer: no datasets configured (set buffer.sim_tracks, buffer.ode_tracks or "
+            "buffer.datasets)"
+        )
     entries = []
-    with Progress(len(specs), "build-buffer") as bar:
+    with Progress(len(specs), "build-buffer", enabled=bool(specs)) as bar:
         for i, spec in enumerate(specs):
             path = run.dataset(spec.source, spec.track)
             stats = generate_dataset(path, spec, cfg, seed=cfg.seed * 1000 + 100 * i)
@@ -176,8 +268,40 @@ def build_buffer(run: RunDir, cfg: RunConfig) -> list[dict]:
                 }
             )
             bar.update(1, dataset=path.name)
+    for ext, ds in externals:
+        stats = {"external": True, "episodes": ds.num_episodes, "transitions": ds.num_transitions}
+        run.log({"stage": "build-buffer", "dataset": str(ext.path), **_numeric(stats)})
+        entries.append(
+            {
+                "path": str(ext.path),
+                "external": True,
+                "source": ds.meta.source_id,
+                "track": ds.meta.track_id,
+                "dynamics": ds.meta.dynamics,
+                "fraction": ext.fraction,
+                "episodes": ds.num_episodes,
+            }
+        )
     write_json_atomic(run.buffer_path, {"datasets": entries})
     return entries
+
+
+def _open_externals(run: RunDir, specs: list[DatasetSpec], b: BufferConfig) -> list:
+    """[(ExternalDataset, Dataset)]: each of `buffer.datasets` opened (every field file
+    validated) and checked, before any generation starts."""
+    from pia.store import Dataset
+
+    generated = {run.dataset(s.source, s.track).resolve() for s in specs}
+    out = []
+    for ext in external_datasets(b):
+        if ext.path in generated:
+            raise ValueError(
+                f"buffer.datasets: {ext.path} is generated by this run already; drop the entry"
+            )
+        ds = Dataset.open(ext.path)
+        check_external(ext.path, ds.meta, ds.num_episodes, ext.fraction)
+        out.append((ext, ds))
+    return out
 
 
 def _numeric(stats: dict) -> dict:
@@ -186,7 +310,8 @@ def _numeric(stats: dict) -> dict:
 
 def open_offline(run: RunDir, seed: int) -> list:
     """The datasets of B_offline as listed in RUN/buffer.json, each sub-sampled to its
-    fraction (by whole episodes, seeded); clear error if the buffer was not built."""
+    fraction (by whole episodes, seeded); clear error if the buffer was not built. Paths are
+    relative to the run root, or absolute for entries marked "external"."""
     import json
 
     from pia.store import Dataset, subsample
@@ -197,9 +322,13 @@ def open_offline(run: RunDir, seed: int) -> list:
         )
     out = []
     for i, entry in enumerate(json.loads(run.buffer_path.read_text())["datasets"]):
-        path = run.root / entry["path"]
+        external = bool(entry.get("external", False))
+        path = Path(entry["path"]) if external else run.root / entry["path"]
         if not (path / "manifest.json").exists():
-            raise FileNotFoundError(f"dataset {path} listed in buffer.json is missing")
+            hint = " (a buffer.datasets entry: restore it, or use a new --run-dir)"
+            raise FileNotFoundError(
+                f"dataset {path} listed in buffer.json is missing{hint if external else ''}"
+            )
         ds = Dataset.open(path)
         frac = float(entry["fraction"])
         out.append(ds if frac >= 1.0 else subsample(ds, frac, seed=seed + i))

@@ -9,6 +9,7 @@ meaningful experiment, ~2 h on a 2-core CPU) and `paper` (the paper's sizes, for
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -53,6 +54,14 @@ class BufferConfig:
     """Fraction of each simulator dataset's episodes used in the buffer (Appendix F.7)."""
     ode_fraction: float = 1.0
     """Fraction of each ODE dataset's episodes used in the buffer (Appendix F.7 sweeps it)."""
+    datasets: tuple[str, ...] = ()
+    """Existing pia.store datasets merged into B_offline as they are (not generated), each
+    "PATH" or "PATH:FRACTION" (fraction of its episodes in (0, 1], default 1; a PATH that
+    contains ':' needs the fraction, since the last ':' separates it). Relative paths are
+    relative to the working directory of each command. E.g. recorded Assetto Corsa data, a
+    `cli.py sac` dataset, or RUN/datasets/... of an earlier run. Each must have the ACGym
+    layout and action semantics and a source id in ('ode', 'target'); its track id (any name)
+    gets a one-hot slot."""
 
     def __post_init__(self) -> None:
         if self.generator not in ("driver", "sac"):
@@ -70,6 +79,33 @@ class BufferConfig:
         for name in ("episodes", "num_envs", "max_episode_steps", "sac_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"buffer.{name} must be >= 1, got {getattr(self, name)}")
+        for entry in self.datasets:
+            parse_dataset(entry)
+
+
+def parse_dataset(entry: str) -> tuple[str, float]:
+    """(path, fraction) of a `buffer.datasets` entry "PATH" or "PATH:FRACTION"; ValueError
+    naming the entry and the expected form."""
+    if not isinstance(entry, str) or not entry:
+        raise ValueError(f"buffer.datasets entry {entry!r}: expected 'PATH' or 'PATH:FRACTION'")
+    path, sep, tail = entry.rpartition(":")
+    if not sep:
+        return entry, 1.0
+    try:
+        fraction = float(tail)
+    except ValueError:
+        raise ValueError(
+            f"buffer.datasets entry {entry!r}: {tail!r} after the last ':' is not a fraction; "
+            f"write 'PATH:FRACTION' (a path containing ':' needs one, e.g. '{entry}:1')"
+        ) from None
+    if not path:
+        raise ValueError(f"buffer.datasets entry {entry!r}: empty path before ':{tail}'")
+    if not (math.isfinite(fraction) and 0.0 < fraction <= 1.0):
+        raise ValueError(
+            f"buffer.datasets entry {entry!r}: fraction must be in (0, 1], got {tail!r} "
+            "(drop the entry for 0)"
+        )
+    return path, fraction
 
 
 @dataclass(frozen=True)
