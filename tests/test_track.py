@@ -240,3 +240,50 @@ def test_curvature_ahead_jax_matches_numpy(stadium):
     ref = stadium.raceline.curve.curvature_at(rs[:, None] + dist[None])
     # float32 arclength (~1e-4 m) times the curvature slope: far below 1e-5 1/m.
     np.testing.assert_allclose(fast, ref, atol=1e-5)
+
+
+def _chord_rays(corridor, xy, theta, cap=200.0):
+    """Brute force over the corridor's own border chords: the exact answer the walk must
+    reproduce (so the chord approximation of the border does not enter the comparison)."""
+    segs = []
+    for b in (corridor.left_xy, corridor.right_xy):
+        segs.append(np.stack([b, np.roll(b, -1, axis=0)], axis=1))
+    a, b = np.concatenate(segs)[:, 0], np.concatenate(segs)[:, 1]
+    out = np.full(theta.shape, cap)
+    for i, (p, th) in enumerate(zip(xy, theta, strict=True)):
+        d, e, w = np.array([np.cos(th), np.sin(th)]), b - a, a - p
+        den = d[0] * e[:, 1] - d[1] * e[:, 0]
+        ok = np.abs(den) > 1e-12
+        t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / np.where(ok, den, 1.0)
+        u = (w[:, 0] * d[1] - w[:, 1] * d[0]) / np.where(ok, den, 1.0)
+        hit = ok & (u >= 0) & (u <= 1) & (t > 0)
+        if hit.any():
+            out[i] = min(cap, t[hit].min())
+    return out
+
+
+@pytest.mark.parametrize("name", ["stadium", "circle"])
+def test_rays_from_points_on_and_near_gates(name, circle, stadium):
+    """Ray origins on a gate, or a hair either side of it, off the centre line: the walk must
+    start in the quad the ray points into (a wrong start quad returned 0 m before the fix:
+    the oval's start line lies on gate 0, so every standing start saw zero-length rays)."""
+    track = {"circle": circle, "stadium": stadium}[name]
+    c = track.corridor
+    rng = np.random.default_rng(3)
+    n = 400
+    gate = rng.integers(0, c.gate_s_m.shape[0], n)
+    frac = rng.uniform(0.1, 0.9, n)  # across the gate, off the centre line
+    mid = 0.5 * (c.left_xy + c.right_xy)
+    ahead = np.roll(mid, -1, axis=0) - mid  # along the track, roughly normal to each gate
+    normal = (ahead / np.linalg.norm(ahead, axis=1, keepdims=True))[gate]
+    off = rng.choice([-1e-2, -1e-3, -1e-5, 0.0, 1e-5, 1e-3, 1e-2], n)
+    xy = c.left_xy[gate] + frac[:, None] * (c.right_xy[gate] - c.left_xy[gate])
+    xy = xy + off[:, None] * normal
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    rays = track.ray_distances(xy, yaw, RAY_ANGLES)
+    theta = (yaw[:, None] + RAY_ANGLES[None]).reshape(-1)
+    expected = _chord_rays(c, np.repeat(xy, len(RAY_ANGLES), axis=0), theta).reshape(rays.shape)
+    err = np.abs(rays - expected)
+    # float32 walk + origins moved up to GATE_TOL_M (5 mm) off a gate; grazing rays amplify
+    assert np.percentile(err, 99) < 0.05 and np.median(err) < 1e-3, (np.median(err), err.max())
+    assert not np.any((rays < 1e-6) & (expected > 0.1)), "a ray stopped at its origin"

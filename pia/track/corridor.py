@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+GATE_TOL_M = 5e-3  # ray origins closer to a gate are moved this far onto one side of it
 FIRST_CALL_QUADS = 4  # ~90 % of rays end within 4 quads (alder, random cars)
 QUADS_PER_CALL = 12  # quads walked per later call before the unfinished rays are compacted
 SMALL_BATCH_RAYS = 0  # NumPy walk below this many rays (measured: JAX wins even for 1 car)
@@ -75,6 +76,60 @@ class Corridor:
         idx = np.asarray(gates)
         return cls(s_m[idx].copy(), left_xy[idx].copy(), right_xy[idx].copy(), float(length_m))
 
+    def _gate_normals(self) -> np.ndarray:
+        """(G, 2) unit normal of each gate line, pointing along the track (to the next gate);
+        cached on the immutable corridor."""
+        cached = self.__dict__.get("_normals")
+        if cached is None:
+            along = self.right_xy - self.left_xy
+            normal = np.stack([-along[:, 1], along[:, 0]], axis=-1)
+            normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
+            mid = 0.5 * (self.left_xy + self.right_xy)
+            ahead = np.roll(mid, -1, axis=0) - mid
+            cached = normal * np.sign(np.sum(normal * ahead, axis=-1, keepdims=True))
+            object.__setattr__(self, "_normals", cached)
+        return cached
+
+    def start_quads(
+        self,
+        origin: np.ndarray,
+        dx: np.ndarray,
+        dy: np.ndarray,
+        quad: np.ndarray,
+        tol_m: float = GATE_TOL_M,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Start quad (R,) and origin (R, 2) of each ray (origin (R, 2), direction dx, dy).
+
+        `quad` comes from the car's centerline arclength, but gates are straight lines between
+        the borders' grid points, so an off-centre car near a gate can lie just across it, in
+        the neighbouring quad: two passes of a side test find the quad that holds the origin.
+        The walk treats every gate hit as an exit, so an origin closer than `tol_m` to a gate
+        is moved onto the side the ray points into, `tol_m` from the gate (a ray is then at
+        most `tol_m` off; float32 positions of a few km resolve ~0.5 mm)."""
+        g = self.gate_s_m.shape[0]
+        normal = self._gate_normals()
+        q = np.asarray(quad, dtype=np.int64) % g
+        origin = np.array(origin, dtype=np.float64)
+
+        def dist(gate):  # signed distance to the gate line, > 0 ahead of it
+            return np.sum((origin - self.left_xy[gate]) * normal[gate], axis=-1)
+
+        for _ in range(2):
+            q1 = (q + 1) % g
+            q = np.where(dist(q) < 0.0, (q - 1) % g, np.where(dist(q1) >= 0.0, q1, q))
+        for gate, near_next in ((q, False), ((q + 1) % g, True)):
+            d = dist(gate)
+            near = np.abs(d) < tol_m
+            forward = dx * normal[gate, 0] + dy * normal[gate, 1] >= 0.0
+            target = np.where(forward, tol_m, -tol_m)  # just inside the quad it points into
+            shift = np.where(near, target - d, 0.0)
+            origin += shift[:, None] * normal[gate]
+            if near_next:
+                q = np.where(near & forward, gate, q)
+            else:
+                q = np.where(near & ~forward, (gate - 1) % g, q)
+        return q, origin
+
     def _device_gates(self):
         """Gate ends as float32 device arrays, padded to a power of two so that tracks of
         similar size share a compilation (cached on the immutable corridor)."""
@@ -105,24 +160,25 @@ class Corridor:
         k = angles_rad.shape[0]
         quad = np.searchsorted(self.gate_s_m, np.mod(s_m, self.length_m), side="right") - 1
         theta = (yaw_rad[:, None] + angles_rad[None, :]).reshape(-1)
+        dx, dy = np.cos(theta), np.sin(theta)
+        quad, origin = self.start_quads(np.repeat(xy, k, axis=0), dx, dy, np.repeat(quad, k))
         if n * k <= SMALL_BATCH_RAYS:
             out = walk_numpy(
                 self.left_xy,
                 self.right_xy,
-                np.repeat(xy[:, 0], k),
-                np.repeat(xy[:, 1], k),
-                np.cos(theta),
-                np.sin(theta),
-                np.repeat(quad, k),
+                origin[:, 0],
+                origin[:, 1],
+                dx,
+                dy,
+                quad,
                 max_range_m,
                 max_quads,
             )
             return out.reshape(n, k)
-        ox = np.repeat(xy[:, 0], k).astype(np.float32)
-        oy = np.repeat(xy[:, 1], k).astype(np.float32)
-        dx = np.cos(theta).astype(np.float32)
-        dy = np.sin(theta).astype(np.float32)
-        q = np.repeat(quad, k).astype(np.int32)
+        ox = origin[:, 0].astype(np.float32)
+        oy = origin[:, 1].astype(np.float32)
+        dx, dy = dx.astype(np.float32), dy.astype(np.float32)
+        q = quad.astype(np.int32)
         t_in = np.zeros(n * k, dtype=np.float32)
         result = np.full(n * k, max_range_m, dtype=np.float32)
         g = self.gate_s_m.shape[0]
