@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from pia import checkpoint
-from pia.pipeline.buffer import SOURCES, open_offline, track_vocab
+from pia.pipeline.buffer import ACTION_SEMANTICS, SOURCES, open_offline, track_vocab
 from pia.pipeline.config import RunConfig
 from pia.pipeline.pretrain import (
     ACT_DIM,
@@ -101,7 +101,7 @@ def _online_writer(run: RunDir, cfg: RunConfig, dynamics_digest: str):
         obs_layout=LAYOUT_NAME,
         obs_dim=OBS_DIM,
         act_dim=ACT_DIM,
-        action_semantics="acgym-delta-v1",
+        action_semantics=ACTION_SEMANTICS,
         track_id=f.track,
         source_id=source_name(cfg),
         surface=f.surface,
