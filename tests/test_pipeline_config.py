@@ -60,3 +60,15 @@ def test_run_dir_refuses_a_different_config(tmp_path):
     other = flags.apply(cfg, {"pretrain.steps": 99})
     with pytest.raises(ValueError, match="pretrain.steps"):
         run.prepare(other)
+
+
+def test_finetune_start_is_validated_and_reaches_the_env():
+    from pia.pipeline.config import FinetuneConfig
+    from pia.pipeline.finetune import make_env
+
+    with pytest.raises(ValueError, match="finetune.start"):
+        FinetuneConfig(start="pits")
+    cfg = RunConfig(finetune=FinetuneConfig(track="oval", dynamics="ode", start="mixed"))
+    env = make_env(cfg)
+    assert env.core.cfg.start == "mixed"
+    env.close()

@@ -161,6 +161,17 @@ class FinetuneConfig:
     """Share of each batch from B_online (Algorithm 1 lines 21-23: 50/50)."""
     eval_episodes: int = 1
     """Episodes of `cli.py eval` (planner without exploration noise)."""
+    start: str = "line"
+    """Where episodes start: 'line' (at rest on the start line, every episode: the paper's
+    setting), 'mixed' (half of them at a random point of the lap at speed) or 'random'.
+    Rolling starts give more driving per episode (checks of the agent's driving at small
+    budgets); eval and the report's baseline rows use the same start."""
+
+    def __post_init__(self) -> None:
+        from pia.env.config import START_MODES
+
+        if self.start not in START_MODES:
+            raise ValueError(f"finetune.start {self.start!r}: choose one of {START_MODES}")
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,7 @@ def make_env(cfg: RunConfig):
         dynamics=f.dynamics,
         surface=f.surface,
         max_episode_steps=f.max_episode_steps,
+        start=f.start,
     )
 
 
