@@ -19,7 +19,8 @@ def test_presets_round_trip_through_json():
 
 def test_presets_follow_the_paper_setting():
     table = presets(TRAIN, TEST)
-    for cfg in table.values():
+    assert table["ode"].finetune.dynamics == "ode" and not table["ode"].buffer.sim_tracks
+    for cfg in (c for name, c in table.items() if name != "ode"):  # ode: the ODE-only check
         assert set(cfg.buffer.sim_tracks) <= set(TRAIN)  # simulator data on training tracks
         assert set(cfg.buffer.ode_tracks) <= set(TEST)  # ODE data of held-out tracks
         assert cfg.finetune.track in TEST and cfg.finetune.dynamics == "target"

@@ -122,7 +122,7 @@ def cmd_report(args) -> int:
 
 
 def _common(p: argparse.ArgumentParser, with_config: bool = True) -> None:
-    p.add_argument("--preset", default=DEFAULT_PRESET, help="smoke | default | mini | paper")
+    p.add_argument("--preset", default=DEFAULT_PRESET, help="smoke | default | mini | paper | ode")
     p.add_argument("--run-dir", default=None, help="run directory (default: runs/PRESET)")
     if with_config:
         flags.add_flags(p.add_argument_group("configuration (override the preset)"), RunConfig)

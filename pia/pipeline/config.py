@@ -225,7 +225,11 @@ _NESTED = {
 def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunConfig]:
     """The named presets, given the built-in split (12 + 3 train tracks, 3 test tracks).
 
-    Every preset follows the paper's main setting, PIA-MBRL-ODE (Section 4.2): simulator
+    `ode` is the TD-MPC2 check of the ODE environment alone (issue 8's evidence, ~25 min):
+    SAC data of the first test track (the oval) on the ODE, offline pretraining, finetuning on
+    the same ODE track from rolling starts; bench/tdmpc2_racing.py evaluates it.
+
+    Every other preset follows the paper's main setting, PIA-MBRL-ODE (Section 4.2): simulator
     datasets on training tracks plus ODE datasets of the held-out tracks, then finetuning on a
     held-out track in the target simulator: the second test track, the mid-difficulty one
     (the paper's RBR; the first is the oval, IND's analogue).
@@ -289,4 +293,19 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
         pretrain=PretrainConfig(steps=1_000_000, checkpoint_every=10000, log_every=1000),
         finetune=FinetuneConfig(track=test, episodes=50, max_episode_steps=15000),
     )
-    return {c.name: c for c in (smoke, default, mini, paper)}
+    ode = RunConfig(
+        name="ode",
+        buffer=BufferConfig(
+            ode_tracks=(test_tracks[0],),
+            generator="sac",
+            sac_steps=40000,
+            num_envs=16,
+            max_episode_steps=1500,
+        ),
+        agent=AgentConfig(preset="tiny", batch_size=256, num_samples=256, iterations=4,
+                          discount=0.97),
+        pretrain=PretrainConfig(steps=30000, checkpoint_every=1000, log_every=250),
+        finetune=FinetuneConfig(track=test_tracks[0], dynamics="ode", episodes=8,
+                                max_episode_steps=1500, updates_per_step=0.5, start="random"),
+    )  # fmt: skip
+    return {c.name: c for c in (smoke, default, mini, paper, ode)}
