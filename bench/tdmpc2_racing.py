@@ -26,12 +26,16 @@ from pia.pipeline.config import RunConfig
 from pia.pipeline.finetune import source_name
 
 
-def planner_policy(path: Path, cfg: RunConfig, num_cars: int, policy_prior: bool = False):
+def planner_policy(
+    path: Path, cfg: RunConfig, num_cars: int, policy_prior: bool = False, **planner
+):
     """policy(core) -> actions (N, 3): the checkpoint's MPPI planner (or its policy prior
-    pi with `policy_prior`), no exploration noise, one warm start per car."""
+    pi with `policy_prior`), no exploration noise, one warm start per car. `planner`:
+    TDMPC2Config fields to change for planning only (e.g. uncertainty, uncertainty_coef)."""
     from pia.tdmpc2 import agent
 
     state, tcfg = agent.load(path)
+    tcfg = tcfg.replace(**planner) if planner else tcfg
     track_ids = [track_vocab(cfg).index(cfg.finetune.track)] * num_cars
     source_ids = [SOURCES.index(source_name(cfg))] * num_cars
     box = {"state": state, "mean": agent.initial_mean(tcfg, num_cars, 3), "first": True}
@@ -90,6 +94,8 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=12345)
     p.add_argument("--policy-prior", action="store_true", help="also drive pi directly")
     p.add_argument("--out", default=None, help="write the table as JSON here")
+    p.add_argument("--uncertainty", default=None, help="plan with this penalty form instead")
+    p.add_argument("--uncertainty-coef", type=float, default=None, help="and coefficient")
     args = p.parse_args()
 
     run = Path(args.run_dir)
@@ -110,7 +116,16 @@ def main() -> None:
         if not path.with_suffix(".json").exists():
             print(f"skipping {name}: {path}.json not found")
             continue
-        policies[f"tdmpc2 {name} (MPPI)"] = planner_policy(path, cfg, args.cars)
+        planner = {
+            k: v
+            for k, v in (
+                ("uncertainty", args.uncertainty),
+                ("uncertainty_coef", args.uncertainty_coef),
+            )
+            if v is not None
+        }
+        tag = "".join(f" {v}" for v in planner.values())
+        policies[f"tdmpc2 {name} (MPPI{tag})"] = planner_policy(path, cfg, args.cars, **planner)
         if args.policy_prior:
             policies[f"tdmpc2 {name} (pi)"] = planner_policy(path, cfg, args.cars, True)
     print(

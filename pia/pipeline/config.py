@@ -235,6 +235,7 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
     (the paper's RBR; the first is the oval, IND's analogue).
     """
     test = test_tracks[1] if len(test_tracks) > 1 else test_tracks[0]
+    oval = test_tracks[0]
     smoke = RunConfig(
         name="smoke",
         buffer=BufferConfig(
@@ -253,18 +254,18 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
     default = RunConfig(
         name="default",
         buffer=BufferConfig(
-            sim_tracks=tuple(train_tracks[:3]),
-            ode_tracks=(test,),
-            episodes=8,
-            num_envs=8,
-            max_episode_steps=750,
-            burst_prob=0.005,
+            sim_tracks=tuple(train_tracks[:1]),
+            ode_tracks=(oval,),
+            generator="sac",
+            sac_steps=40000,
+            num_envs=16,
+            max_episode_steps=1500,
         ),
         agent=AgentConfig(preset="tiny", batch_size=256, num_samples=256, iterations=4,
                           discount=0.97),
-        pretrain=PretrainConfig(steps=10000, checkpoint_every=1000, log_every=250),
-        finetune=FinetuneConfig(track=test, episodes=5, max_episode_steps=3000,
-                                updates_per_step=0.5),
+        pretrain=PretrainConfig(steps=30000, checkpoint_every=1000, log_every=250),
+        finetune=FinetuneConfig(track=oval, episodes=8, max_episode_steps=2500,
+                                updates_per_step=0.5, start="mixed"),
     )  # fmt: skip
     mini = RunConfig(
         name="mini",
