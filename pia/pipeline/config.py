@@ -270,16 +270,19 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
     mini = RunConfig(
         name="mini",
         buffer=BufferConfig(
-            sim_tracks=tuple(train_tracks[:6]),
-            ode_tracks=tuple(test_tracks),
-            episodes=8,
-            num_envs=8,
+            sim_tracks=tuple(train_tracks[:3]),
+            ode_tracks=(oval, test),
+            generator="sac",
+            sac_steps=40000,
+            num_envs=16,
             max_episode_steps=1500,
         ),
-        agent=AgentConfig(preset="small", batch_size=256, discount=0.99),
-        pretrain=PretrainConfig(steps=20000, checkpoint_every=1000, log_every=200),
-        finetune=FinetuneConfig(track=test, episodes=10, max_episode_steps=3000),
-    )
+        agent=AgentConfig(preset="tiny", batch_size=256, num_samples=256, iterations=4,
+                          discount=0.97),
+        pretrain=PretrainConfig(steps=60000, checkpoint_every=2000, log_every=500),
+        finetune=FinetuneConfig(track=oval, episodes=20, max_episode_steps=2500,
+                                updates_per_step=0.5, start="mixed"),
+    )  # fmt: skip
     paper = RunConfig(
         name="paper",
         buffer=BufferConfig(
