@@ -9,7 +9,7 @@ import json
 import numpy as np
 
 from pia.pipeline.config import RunConfig
-from pia.pipeline.finetune import make_env
+from pia.pipeline.finetune import episode_seed, make_env
 from pia.pipeline.rundir import RunDir, write_json_atomic
 
 
@@ -35,17 +35,25 @@ def _driver(env, rng: np.random.Generator) -> np.ndarray:
     return env._pia_driver.act(core)[0].astype(np.float32)
 
 
-def baseline_summaries(run: RunDir, cfg: RunConfig, episodes: int = 1) -> dict[str, list]:
+MAX_BASELINE_EPISODES = 10
+"""Baseline episodes per row: those of the first min(finetune.episodes, 10) finetuning
+episodes' seeds (the agent's starts); more would cost the paper preset hours."""
+
+
+def baseline_summaries(run: RunDir, cfg: RunConfig) -> dict[str, list]:
     """{'random policy': [...], 'reference driver': [...]} episode summaries on the finetuning
-    task, computed once and cached in RUN/baselines.json."""
+    task from the seeds (starts) of the first finetuning episodes, computed once and cached
+    in RUN/baselines.json."""
     path = run.root / "baselines.json"
     if path.exists():
         return json.loads(path.read_text())
+    n = min(cfg.finetune.episodes, MAX_BASELINE_EPISODES)
+    seeds = [episode_seed(cfg, k) for k in range(n)]
     out = {}
     for name, policy in (("random policy", _random), ("reference driver", _driver)):
         env = make_env(cfg)
         try:
-            out[name] = [_episode(env, policy, seed=77 + k) for k in range(episodes)]
+            out[name] = [_episode(env, policy, seed=s) for s in seeds]
         finally:
             env.close()
     write_json_atomic(path, out)

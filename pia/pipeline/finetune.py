@@ -52,6 +52,12 @@ def make_env(cfg: RunConfig):
     )
 
 
+def episode_seed(cfg: RunConfig, k: int) -> int:
+    """Seed of finetuning episode k (its start, for rolling starts): the report's baseline
+    rows drive from the same seeds."""
+    return cfg.seed * 100_003 + k
+
+
 def run_episode(
     env, state, tcfg, track_id: int, source_id: int, seed: int, explore: bool, bar=None
 ):
@@ -163,7 +169,7 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
                         tcfg,
                         track_id,
                         source_id,
-                        seed=cfg.seed * 100_003 + k,
+                        seed=episode_seed(cfg, k),
                         explore=True,
                     )
                     summary = {"episode": k, **summary}
