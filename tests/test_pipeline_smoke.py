@@ -94,3 +94,8 @@ def test_smoke_pipeline_end_to_end_and_resume(tmp_path, monkeypatch):
         assert all(math.isfinite(v) for k, v in line.items() if k.startswith("train/"))
     table = (run_dir / "report" / "appendix_e.md").read_text()
     assert "Best Lap (s)" in table and "Miles per Failure" in table
+    # the baseline rows drive the agent's episodes' starts (seeds), one episode each
+    baselines = json.loads((run_dir / "baselines.json").read_text())
+    assert set(baselines) == {"random policy", "reference driver"}
+    assert all(len(eps) == 2 for eps in baselines.values())
+    assert "random policy (same task)" in table and "reference driver (same task)" in table
