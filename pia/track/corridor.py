@@ -92,43 +92,52 @@ class Corridor:
 
     def start_quads(
         self,
-        origin: np.ndarray,
+        xy: np.ndarray,
         dx: np.ndarray,
         dy: np.ndarray,
         quad: np.ndarray,
         tol_m: float = GATE_TOL_M,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Start quad (R,) and origin (R, 2) of each ray (origin (R, 2), direction dx, dy).
+        """Start quad (N * K,) and origin (N * K, 2) of the K rays of each of N cars at xy
+        (N, 2), directions dx, dy (N * K,), car-major; `quad` (N,) from the centerline s.
 
-        `quad` comes from the car's centerline arclength, but gates are straight lines between
-        the borders' grid points, so an off-centre car near a gate can lie just across it, in
-        the neighbouring quad: two passes of a side test find the quad that holds the origin.
-        The walk treats every gate hit as an exit, so an origin closer than `tol_m` to a gate
-        is moved onto the side the ray points into, `tol_m` from the gate (a ray is then at
-        most `tol_m` off; float32 positions of a few km resolve ~0.5 mm)."""
+        Gates are straight lines between the borders' grid points, so an off-centre car near
+        a gate can lie just across it, in the neighbouring quad: two passes of a side test
+        find the quad that holds the car. The walk treats every gate hit as an exit, so the
+        rays of a car closer than `tol_m` to a gate start `tol_m` from it, on the side each
+        ray points into (a ray is then at most `tol_m` off; float32 positions of a few km
+        resolve ~0.5 mm). Per car, then per ray only for the (rare) cars next to a gate."""
         g = self.gate_s_m.shape[0]
+        n = xy.shape[0]
+        k = dx.shape[0] // max(n, 1)
         normal = self._gate_normals()
         q = np.asarray(quad, dtype=np.int64) % g
-        origin = np.array(origin, dtype=np.float64)
 
-        def dist(gate):  # signed distance to the gate line, > 0 ahead of it
-            return np.sum((origin - self.left_xy[gate]) * normal[gate], axis=-1)
+        def dist(p, gate):  # signed distance to the gate line, > 0 ahead of it
+            return np.sum((p - self.left_xy[gate]) * normal[gate], axis=-1)
 
         for _ in range(2):
             q1 = (q + 1) % g
-            q = np.where(dist(q) < 0.0, (q - 1) % g, np.where(dist(q1) >= 0.0, q1, q))
-        for gate, near_next in ((q, False), ((q + 1) % g, True)):
-            d = dist(gate)
+            q = np.where(dist(xy, q) < 0.0, (q - 1) % g, np.where(dist(xy, q1) >= 0.0, q1, q))
+        quad_r = np.repeat(q, k)
+        origin_r = np.repeat(np.asarray(xy, dtype=np.float64), k, axis=0)
+        near_cars = (np.abs(dist(xy, q)) < tol_m) | (np.abs(dist(xy, (q + 1) % g)) < tol_m)
+        if not near_cars.any():
+            return quad_r, origin_r
+        rays = (np.flatnonzero(near_cars)[:, None] * k + np.arange(k)[None]).reshape(-1)
+        p, qr = origin_r[rays], quad_r[rays]
+        for gate, next_gate in ((qr, False), ((qr + 1) % g, True)):
+            d = dist(p, gate)
             near = np.abs(d) < tol_m
-            forward = dx * normal[gate, 0] + dy * normal[gate, 1] >= 0.0
-            target = np.where(forward, tol_m, -tol_m)  # just inside the quad it points into
-            shift = np.where(near, target - d, 0.0)
-            origin += shift[:, None] * normal[gate]
-            if near_next:
-                q = np.where(near & forward, gate, q)
+            forward = dx[rays] * normal[gate, 0] + dy[rays] * normal[gate, 1] >= 0.0
+            shift = np.where(near, np.where(forward, tol_m, -tol_m) - d, 0.0)
+            p = p + shift[:, None] * normal[gate]
+            if next_gate:
+                qr = np.where(near & forward, gate, qr)
             else:
-                q = np.where(near & ~forward, (gate - 1) % g, q)
-        return q, origin
+                qr = np.where(near & ~forward, (gate - 1) % g, qr)
+        origin_r[rays], quad_r[rays] = p, qr
+        return quad_r, origin_r
 
     def _device_gates(self):
         """Gate ends as float32 device arrays, padded to a power of two so that tracks of
@@ -161,7 +170,7 @@ class Corridor:
         quad = np.searchsorted(self.gate_s_m, np.mod(s_m, self.length_m), side="right") - 1
         theta = (yaw_rad[:, None] + angles_rad[None, :]).reshape(-1)
         dx, dy = np.cos(theta), np.sin(theta)
-        quad, origin = self.start_quads(np.repeat(xy, k, axis=0), dx, dy, np.repeat(quad, k))
+        quad, origin = self.start_quads(xy, dx, dy, quad)
         if n * k <= SMALL_BATCH_RAYS:
             out = walk_numpy(
                 self.left_xy,
