@@ -24,6 +24,17 @@ def _env(n=2, mode="NextStep"):
     )
 
 
+def _pendulum_meta() -> DatasetMeta:
+    return DatasetMeta(
+        obs_layout="pendulum-v1",
+        obs_dim=3,
+        act_dim=1,
+        action_semantics="torque-2nm",
+        track_id="none",
+        source_id="sac",
+    )
+
+
 def _same(a, b) -> bool:
     return all(
         np.array_equal(np.asarray(x), np.asarray(y))
@@ -98,14 +109,7 @@ def test_restore_refuses_another_config(tmp_path):
 
 
 def test_training_records_every_episode_to_the_store(tmp_path):
-    meta = DatasetMeta(
-        obs_layout="pendulum-v1",
-        obs_dim=3,
-        act_dim=1,
-        action_semantics="torque-2nm",
-        track_id="none",
-        source_id="sac",
-    )
+    meta = _pendulum_meta()
     with DatasetWriter(tmp_path / "d", meta) as w:
         t = Trainer(_env(), CFG, TrainConfig(total_env_steps=400), recorder=EpisodeRecorder(w, 2))
         t.run()
@@ -120,14 +124,7 @@ def test_training_records_every_episode_to_the_store(tmp_path):
 def test_flush_open_keeps_every_env_step(tmp_path):
     """At the end of a generator run the open episodes are committed as truncated: the
     dataset then holds every transition SAC collected, not only finished episodes."""
-    meta = DatasetMeta(
-        obs_layout="pendulum-v1",
-        obs_dim=3,
-        act_dim=1,
-        action_semantics="torque-2nm",
-        track_id="none",
-        source_id="sac",
-    )
+    meta = _pendulum_meta()
     with DatasetWriter(tmp_path / "d", meta) as w:
         rec = EpisodeRecorder(w, 2)
         t = Trainer(_env(), CFG, TrainConfig(total_env_steps=500), recorder=rec)
