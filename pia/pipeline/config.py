@@ -270,7 +270,7 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
     mini = RunConfig(
         name="mini",
         buffer=BufferConfig(
-            sim_tracks=tuple(train_tracks[:3]),
+            sim_tracks=tuple(train_tracks[:2]),
             ode_tracks=(oval, test),
             generator="sac",
             sac_steps=40000,
@@ -279,8 +279,8 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
         ),
         agent=AgentConfig(preset="tiny", batch_size=256, num_samples=256, iterations=4,
                           discount=0.97),
-        pretrain=PretrainConfig(steps=60000, checkpoint_every=2000, log_every=500),
-        finetune=FinetuneConfig(track=oval, episodes=20, max_episode_steps=2500,
+        pretrain=PretrainConfig(steps=45000, checkpoint_every=1500, log_every=500),
+        finetune=FinetuneConfig(track=oval, episodes=12, max_episode_steps=2500,
                                 updates_per_step=0.5, start="mixed"),
     )  # fmt: skip
     paper = RunConfig(
