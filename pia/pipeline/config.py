@@ -2,8 +2,9 @@
 
 One `RunConfig` describes a whole experiment: which datasets build the offline buffer (A),
 how long to pretrain (B), and where to finetune (C). Presets are named instances, not code
-paths: `smoke` (CI, minutes), `default` (the README's first command), `mini` (a small but
-meaningful experiment, ~2 h on a 2-core CPU) and `paper` (the paper's sizes, for a GPU).
+paths: `smoke` (CI, minutes), `default` (the README's first command, ~25 min), `mini` (a
+small but meaningful experiment, ~46 min on a 2-core CPU), `paper` (the paper's sizes, for a
+GPU) and `ode` (the TD-MPC2 check on the ODE alone).
 """
 
 from __future__ import annotations
