@@ -118,15 +118,7 @@ class EpisodeRecorder:
             self._rew[i].append(float(step.reward[i]))
             self._obs[i].append(step.final_obs[i].copy())
             if step.terminated[i] or step.truncated[i]:
-                self.writer.add_episode(
-                    np.stack(self._obs[i]),
-                    np.stack(self._act[i]),
-                    np.asarray(self._rew[i], np.float32),
-                    bool(step.terminated[i]),
-                    bool(step.truncated[i]),
-                )
-                self.episodes_written += 1
-                self.transitions_written += len(self._rew[i])
+                self._commit(i, bool(step.terminated[i]), bool(step.truncated[i]))
         for i in np.flatnonzero(step.started):
             self._start(i, step.obs[i])
 
@@ -135,16 +127,20 @@ class EpisodeRecorder:
         a generator's last, usually best, episodes are not lost."""
         for i in range(self.num_envs):
             if self._rew[i]:
-                self.writer.add_episode(
-                    np.stack(self._obs[i]),
-                    np.stack(self._act[i]),
-                    np.asarray(self._rew[i], np.float32),
-                    False,
-                    True,
-                )
-                self.episodes_written += 1
-                self.transitions_written += len(self._rew[i])
+                self._commit(i, terminated=False, truncated=True)
                 self._start(i, self._obs[i][-1])
+
+    def _commit(self, i: int, terminated: bool, truncated: bool) -> None:
+        """Write env i's buffered episode to the store."""
+        self.writer.add_episode(
+            np.stack(self._obs[i]),
+            np.stack(self._act[i]),
+            np.asarray(self._rew[i], np.float32),
+            terminated,
+            truncated,
+        )
+        self.episodes_written += 1
+        self.transitions_written += len(self._rew[i])
 
 
 def collect(
@@ -207,6 +203,7 @@ def collect(
 def racing_meta(env, source_id: str, policy: str, seed: int, track_id: str | None = None, **extra):
     """DatasetMeta for episodes of a `RacingVectorEnv` (track and dynamics read from its core)."""
     import pia
+    from pia.env.actions import ACTION_SEMANTICS
     from pia.env.observation import LAYOUT_NAME, OBS_DIM
     from pia.store import DatasetMeta
 
@@ -215,7 +212,7 @@ def racing_meta(env, source_id: str, policy: str, seed: int, track_id: str | Non
         obs_layout=LAYOUT_NAME,
         obs_dim=OBS_DIM,
         act_dim=3,
-        action_semantics="acgym-delta-v1",
+        action_semantics=ACTION_SEMANTICS,
         track_id=track_id or core.track.name,
         source_id=source_id,
         surface=core.cfg.surface,

@@ -38,12 +38,12 @@ def resolve(args: argparse.Namespace) -> tuple[RunDir, RunConfig]:
 def _check_tracks(cfg: RunConfig) -> None:
     """Every track the pipeline drives must load: the finetuning track and those of the
     generated datasets. Tracks of `buffer.datasets` are only one-hot slots (a user's Assetto
-    Corsa track need not exist here); building the vocabulary reads and checks those
-    datasets, so a missing or unfit one is reported before any work."""
-    from pia.pipeline.buffer import track_vocab
+    Corsa track need not exist here); they are read and checked here, so a missing or unfit
+    one is reported before any work."""
+    from pia.pipeline.buffer import external_datasets
     from pia.track import load_track
 
-    track_vocab(cfg)
+    external_datasets(cfg.buffer)
     b = cfg.buffer
     for name in sorted({cfg.finetune.track, *b.sim_tracks, *b.ode_tracks}):
         try:

@@ -33,6 +33,10 @@ class ActionConfig:
     """Steering-wheel lock of the F317, deg (ACGym steer_map.csv)."""
 
 
+ACTION_SEMANTICS = "acgym-delta-v1"
+"""Name of this action convention in dataset manifests (pia.store `action_semantics`):
+[steer, throttle, brake] deltas in [-1, 1] on the held control, as above."""
+
 INITIAL_HELD = np.array([0.0, -1.0, -1.0])
 """Centred steering, pedals released (ACGym `current_actions` at reset)."""
 

@@ -147,6 +147,8 @@ class RacingCore:
         self._rl_heading = seg - 0.5 * turn  # (M,) at the nodes: exact tangent on a circle
         ds = float(np.median(np.diff(self._rl_s)))
         self._rl_vref = reference_speed(rl.curvature_1pm, ds, mu=1.0, mu_brake=0.8, v_max_mps=60.0)
+        start = track.project(np.asarray(track.start_xy, float)[None], None)
+        self._line_rl_s = float(np.asarray(start.raceline_s_m)[0])  # racing-line s at the line
         self._low_steps = int(round(cfg.low_speed_s / self.dt_s))
         self._grace_steps = int(round(cfg.low_speed_grace_s / self.dt_s))
         self.rngs = [np.random.default_rng() for _ in range(num_cars)]
@@ -203,8 +205,7 @@ class RacingCore:
         """Start xy (K, 2), yaw (K,), speed (K,) of cars `idx` (cfg.start), and on_line (K,):
         True for cars placed on the start line (their lap 1 is timed from t = 0)."""
         k, mode = len(idx), self.cfg.start
-        line = self.track.project(np.asarray(self.track.start_xy, float)[None], None)
-        line_s = np.repeat(line.raceline_s_m, k)
+        line_s = np.full(k, self._line_rl_s)
         if mode in ("line", "flying"):
             rl_s, on_line = line_s, np.ones(k, dtype=bool)
             speed = self._vref(rl_s) if mode == "flying" else np.zeros(k)

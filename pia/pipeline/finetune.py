@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from pia import checkpoint
-from pia.pipeline.buffer import ACTION_SEMANTICS, SOURCES, open_offline, track_vocab
+from pia.env.actions import ACTION_SEMANTICS
+from pia.pipeline.buffer import SOURCES, open_offline, track_vocab
 from pia.pipeline.config import RunConfig
 from pia.pipeline.pretrain import (
     ACT_DIM,

@@ -14,7 +14,7 @@ bridge) the walk stays on the ray's own level of the track.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
+from functools import cached_property, partial
 
 import jax
 import jax.numpy as jnp
@@ -76,19 +76,15 @@ class Corridor:
         idx = np.asarray(gates)
         return cls(s_m[idx].copy(), left_xy[idx].copy(), right_xy[idx].copy(), float(length_m))
 
-    def _gate_normals(self) -> np.ndarray:
-        """(G, 2) unit normal of each gate line, pointing along the track (to the next gate);
-        cached on the immutable corridor."""
-        cached = self.__dict__.get("_normals")
-        if cached is None:
-            along = self.right_xy - self.left_xy
-            normal = np.stack([-along[:, 1], along[:, 0]], axis=-1)
-            normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
-            mid = 0.5 * (self.left_xy + self.right_xy)
-            ahead = np.roll(mid, -1, axis=0) - mid
-            cached = normal * np.sign(np.sum(normal * ahead, axis=-1, keepdims=True))
-            object.__setattr__(self, "_normals", cached)
-        return cached
+    @cached_property
+    def gate_normals(self) -> np.ndarray:
+        """(G, 2) unit normal of each gate line, pointing along the track (to the next gate)."""
+        along = self.right_xy - self.left_xy
+        normal = np.stack([-along[:, 1], along[:, 0]], axis=-1)
+        normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
+        mid = 0.5 * (self.left_xy + self.right_xy)
+        ahead = np.roll(mid, -1, axis=0) - mid
+        return normal * np.sign(np.sum(normal * ahead, axis=-1, keepdims=True))
 
     def start_quads(
         self,
@@ -110,7 +106,7 @@ class Corridor:
         g = self.gate_s_m.shape[0]
         n = xy.shape[0]
         k = dx.shape[0] // max(n, 1)
-        normal = self._gate_normals()
+        normal = self.gate_normals
         q = np.asarray(quad, dtype=np.int64) % g
 
         def dist(p, gate):  # signed distance to the gate line, > 0 ahead of it
@@ -139,20 +135,17 @@ class Corridor:
         origin_r[rays], quad_r[rays] = p, qr
         return quad_r, origin_r
 
-    def _device_gates(self):
+    @cached_property
+    def _device_gates(self) -> tuple[jax.Array, jax.Array]:
         """Gate ends as float32 device arrays, padded to a power of two so that tracks of
-        similar size share a compilation (cached on the immutable corridor)."""
-        cached = self.__dict__.get("_device")
-        if cached is None:
-            g = self.gate_s_m.shape[0]
-            size = 1 << int(np.ceil(np.log2(g)))
-            left = np.zeros((size, 2), np.float32)
-            right = np.zeros((size, 2), np.float32)
-            left[:g] = self.left_xy
-            right[:g] = self.right_xy
-            cached = (jnp.asarray(left), jnp.asarray(right))
-            object.__setattr__(self, "_device", cached)
-        return cached
+        similar size share a compilation."""
+        g = self.gate_s_m.shape[0]
+        size = 1 << int(np.ceil(np.log2(g)))
+        left = np.zeros((size, 2), np.float32)
+        right = np.zeros((size, 2), np.float32)
+        left[:g] = self.left_xy
+        right[:g] = self.right_xy
+        return jnp.asarray(left), jnp.asarray(right)
 
     def ray_distances(
         self,
@@ -191,7 +184,7 @@ class Corridor:
         t_in = np.zeros(n * k, dtype=np.float32)
         result = np.full(n * k, max_range_m, dtype=np.float32)
         g = self.gate_s_m.shape[0]
-        left, right = self._device_gates()
+        left, right = self._device_gates
         for start in range(0, n * k, CHUNK_RAYS):
             stop = min(start + CHUNK_RAYS, n * k)
             self._walk_rays(
