@@ -40,25 +40,31 @@ def test_reset_observation_on_circle_by_hand(circle):
     st = env.core.state
     x, y, yaw = st.tel.x_m[0], st.tel.y_m[0], st.tel.yaw_rad[0]
     r0 = np.hypot(x, y)
-    # at rest on the racing line, heading along the circle (anticlockwise tangent)
+    # at rest in the grid slot (on the centreline), heading along the circle (anticlockwise)
     assert np.hypot(st.tel.vx_mps[0], st.tel.vy_mps[0]) == 0.0
+    assert r0 == pytest.approx(R_M, abs=1e-6)
     assert np.cos(yaw - (np.arctan2(y, x) + np.pi / 2)) == pytest.approx(1.0, abs=1e-6)
-    assert obs[1] == pytest.approx(0.0, abs=1e-3)  # gap: on the line
+    r_line = float(np.mean(np.hypot(*circle.raceline.xy.T)))  # the racing line: a circle too
+    # gap: ACGym's signed offset from the racing line, negative = left (the inside here)
+    assert obs[1] * 10.0 == pytest.approx(-(r_line - r0), abs=0.05)
     assert obs[6] == pytest.approx(2 / 8)  # 1st gear, AC counting
     inner, outer = R_M - W_M / 2, R_M + W_M / 2
     rays = obs[14:25].astype(np.float64) * 200
     tol = 0.05  # m: the track's clearance grid (1 m cells) and regula falsi
     assert rays[0] == pytest.approx(outer - r0, abs=tol)  # -90 deg: right = outside
     assert rays[10] == pytest.approx(r0 - inner, abs=tol)  # +90 deg: left = inside
-    assert rays[5] == pytest.approx(np.sqrt(outer**2 - r0**2), abs=tol)  # ahead
+    # ahead: meets the outer border at phi = acos(r0 / outer), where the corridor's chords
+    # (within 0.025 m of the border, pia.track.corridor) put the hit up to 0.025 / sin(phi) off
+    tol_ahead = tol + 0.025 / np.sin(np.arccos(r0 / outer))
+    assert rays[5] == pytest.approx(np.sqrt(outer**2 - r0**2), abs=tol_ahead)
     # +72 deg: towards the inner border, hits it (closest root of |p + t d| = inner)
     phi = yaw + np.deg2rad(72.0)
     p, d = np.array([x, y]), np.array([np.cos(phi), np.sin(phi)])
     b, c = p @ d, p @ p - inner**2
     assert rays[9] == pytest.approx(-b - np.sqrt(b * b - c), abs=tol)
-    # curvature ahead: the racing line is a circle of radius r0 (left turn: positive)
+    # curvature ahead: the racing line is a circle of radius r_line (left turn: positive)
     # rtol 3e-3: the track's racing-line spline has a 0.14 % curvature ripple at its seam
-    np.testing.assert_allclose(obs[26:38] * 0.1, 1.0 / r0, rtol=3e-3)
+    np.testing.assert_allclose(obs[26:38] * 0.1, 1.0 / r_line, rtol=3e-3)
     assert obs[25] == 0.0
     np.testing.assert_array_equal(obs[38:47], 0.0)
     np.testing.assert_array_equal(obs[47:50], 0.0)  # centred, pedals released

@@ -36,6 +36,7 @@ class CircleTrack:
         self.left_border_xy = (radius_m - half_width_m) / radius_m * xy
         self.right_border_xy = (radius_m + half_width_m) / radius_m * xy
         self.start_xy = np.array([radius_m, 0.0])
+        self.start_heading_rad = np.pi / 2
 
     def project(self, xy, s_hint_m=None):
         th = np.mod(np.arctan2(xy[:, 1], xy[:, 0]), 2 * np.pi)

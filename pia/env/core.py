@@ -149,6 +149,11 @@ class RacingCore:
         self._rl_vref = reference_speed(rl.curvature_1pm, ds, mu=1.0, mu_brake=0.8, v_max_mps=60.0)
         start = track.project(np.asarray(track.start_xy, float)[None], None)
         self._line_rl_s = float(np.asarray(start.raceline_s_m)[0])  # racing-line s at the line
+        # Standing starts sit on the centreline at the start line, heading along it: a grid
+        # slot (AC spawns cars on the grid), not the racing line, which can pass 1.4 m from
+        # a wall there (the oval), where the first steering error is a crash.
+        self._grid_xy = np.asarray(track.start_xy, dtype=np.float64)  # (2,)
+        self._grid_yaw = float(track.start_heading_rad)
         self._low_steps = int(round(cfg.low_speed_s / self.dt_s))
         self._grace_steps = int(round(cfg.low_speed_grace_s / self.dt_s))
         self.rngs = [np.random.default_rng() for _ in range(num_cars)]
@@ -203,7 +208,8 @@ class RacingCore:
 
     def start_poses(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Start xy (K, 2), yaw (K,), speed (K,) of cars `idx` (cfg.start), and on_line (K,):
-        True for cars placed on the start line (their lap 1 is timed from t = 0)."""
+        True for cars placed on the start line (their lap 1 is timed from t = 0). At rest on
+        the line means the grid slot (centreline); 'flying' starts on the racing line."""
         k, mode = len(idx), self.cfg.start
         line_s = np.full(k, self._line_rl_s)
         if mode in ("line", "flying"):
@@ -218,6 +224,9 @@ class RacingCore:
             on_line = u[:, 2] < self.cfg.mixed_line_prob if mode == "mixed" else np.zeros(k, bool)
             rl_s, speed = np.where(on_line, line_s, rl_s), np.where(on_line, 0.0, speed)
         xy, yaw = self._raceline_pose(rl_s)
+        if mode != "flying":  # at rest on the line: the grid slot, not the racing line
+            xy = np.where(on_line[:, None], self._grid_xy[None], xy)
+            yaw = np.where(on_line, self._grid_yaw, yaw)
         return xy, yaw, speed, on_line
 
     def start_gear(self, speed_mps: np.ndarray) -> np.ndarray:
