@@ -24,6 +24,8 @@ from pia.tdmpc2.planner import PlanOutput, plan
 TRACES = {"update": 0, "policy": 0}
 """Times `update` and `policy_action` were traced; tests check one compilation per configuration."""
 CHECKPOINT_FORMAT = "pia.tdmpc2.state/1"
+SATURATED = 0.95
+"""|a| above which a policy-prior action counts as saturated (`train/pi_saturation`)."""
 
 
 class TDMPC2State(NamedTuple):
@@ -48,6 +50,7 @@ def _optimisers(cfg: TDMPC2Config) -> tuple[optax.GradientTransformation, ...]:
         "dynamics": "rest",
         "reward": "rest",
         "q": "rest",
+        "termination": "rest",
     }
     wm_tx = optax.chain(
         optax.clip_by_global_norm(cfg.grad_clip_norm),
@@ -121,14 +124,18 @@ def _update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2S
         q_logits = wm.Q(p["q"], cfg, z_in, action, task, key=k_drop)  # (K, H, B, bins)
         val = losses.value_loss(q_logits, td, cfg.rho, vmin, vmax)
         total = cfg.consistency_coef * cons + cfg.reward_coef * rew + cfg.value_coef * val
+        term = jnp.float32(0.0)
+        if cfg.episodic:  # [T]: unweighted BCE over the H predicted latents z_1..z_H
+            term = losses.termination_loss(wm.termination_logit(p, cfg, zs, task), terminated)
+            total = total + cfg.termination_coef * term
         latents = jnp.concatenate([z0[None], zs], axis=0)  # (H+1, B, L)
-        return total, (cons, rew, val, latents)
+        return total, (cons, rew, val, term, latents)
 
     wm_params, pi_params = _split(params)
     wm_tx, pi_tx = _optimisers(cfg)
-    (wm_total, (cons, rew, val, latents)), wm_grads = jax.value_and_grad(wm_loss, has_aux=True)(
-        wm_params
-    )
+    (wm_total, (cons, rew, val, term, latents)), wm_grads = jax.value_and_grad(
+        wm_loss, has_aux=True
+    )(wm_params)
     updates, wm_opt = wm_tx.update(wm_grads, state.wm_opt, wm_params)
     wm_params = optax.apply_updates(wm_params, updates)
 
@@ -145,12 +152,13 @@ def _update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2S
         q = jnp.mean(qs, axis=0)  # (H+1, B)
         scale = losses.update_scale(state.scale, jax.lax.stop_gradient(q[0]), cfg.scale_tau)
         scale = jax.lax.stop_gradient(scale)
-        loss = losses.policy_loss(q, info.scaled_entropy, scale, cfg.entropy_coef, cfg.rho)
-        return loss, (scale, jnp.mean(info.scaled_entropy), jnp.mean(q))
+        entropy = info.entropy(cfg.entropy_form)  # (H+1, B)
+        loss = losses.policy_loss(q, entropy, scale, cfg.entropy_coef, cfg.rho)
+        return loss, (scale, jnp.mean(q), a, info)
 
-    (pi_total, (scale, entropy, q_mean)), pi_grads = jax.value_and_grad(pi_loss, has_aux=True)(
-        pi_params
-    )
+    (pi_total, (scale, q_mean, pi_a, pi_info)), pi_grads = jax.value_and_grad(
+        pi_loss, has_aux=True
+    )(pi_params)
     updates, pi_opt = pi_tx.update(pi_grads, state.pi_opt, pi_params)
     pi_params = optax.apply_updates(pi_params, updates)
 
@@ -173,11 +181,15 @@ def _update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2S
         "train/value_loss": val,
         "train/wm_loss": wm_total,
         "train/pi_loss": pi_total,
-        "train/pi_scaled_entropy": entropy,
+        "train/pi_scaled_entropy": jnp.mean(pi_info.scaled_entropy),
+        "train/pi_entropy": -jnp.mean(pi_info.log_prob),
+        "train/pi_log_std": jnp.mean(pi_info.log_std),
+        "train/pi_saturation": jnp.mean(jnp.abs(pi_a) > SATURATED),
         "train/pi_q_mean": q_mean,
         "train/value_scale": scale,
         "train/td_target_mean": jnp.mean(td),
         "train/wm_grad_norm": optax.tree.norm(wm_grads),
+        "train/termination_loss": term,
         "train/pi_grad_norm": optax.tree.norm(pi_grads),
     }
     return new_state, metrics

@@ -12,6 +12,7 @@ from typing import Literal
 
 UNCERTAINTY_FORMS = ("tdmpc2", "fowm", "none")
 TASK_CONDITIONING = ("all", "none")
+ENTROPY_FORMS = ("squashed", "gaussian")
 
 
 @dataclass(frozen=True)
@@ -86,6 +87,17 @@ class TDMPC2Config:
     """Temporal weight lambda: step t of a sequence is weighted rho ** t."""
     entropy_coef: float = 3e-4
     """Policy prior entropy coefficient (Table 18; [T] uses 1e-4)."""
+    entropy_form: Literal["squashed", "gaussian"] = "squashed"
+    """Entropy term of the policy loss. 'squashed': -log pi(a|z) of the tanh-squashed action,
+    tanh correction included, as the paper's base tdmpc2-jax [J] (App. G.4); saturated
+    actions then cost entropy. 'gaussian': current [T], -A * Gaussian log-prob before the
+    tanh correction, which rewards saturation (log-std runs to its cap, reference/tdmpc2.md)."""
+    episodic: bool = False
+    """Termination head ([T] `episodic`): predicts the store's `terminated` flag from the next
+    latent (BCE, `termination_coef`); planning zeroes rewards and the bootstrap Q after a
+    predicted termination (p > 0.5). The TD target masks terminal steps either way."""
+    termination_coef: float = 1.0
+    """Weight of the termination BCE ([T] termination_coef)."""
     tau: float = 0.01
     """Polyak rate of the target Q-functions."""
     scale_tau: float = 0.01
@@ -104,6 +116,8 @@ class TDMPC2Config:
     def __post_init__(self) -> None:
         if self.uncertainty not in UNCERTAINTY_FORMS:
             raise ValueError(f"uncertainty={self.uncertainty!r}; choose from {UNCERTAINTY_FORMS}")
+        if self.entropy_form not in ENTROPY_FORMS:
+            raise ValueError(f"entropy_form={self.entropy_form!r}; choose from {ENTROPY_FORMS}")
         if self.task_conditioning not in TASK_CONDITIONING:
             raise ValueError(
                 f"task_conditioning={self.task_conditioning!r}; choose from {TASK_CONDITIONING}"

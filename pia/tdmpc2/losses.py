@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import optax
 
 from pia.tdmpc2.math import soft_ce
 
@@ -53,11 +54,17 @@ def update_scale(scale: jax.Array, q0: jax.Array, tau: float) -> jax.Array:
 
 
 def policy_loss(
-    q: jax.Array, scaled_entropy: jax.Array, scale: jax.Array, entropy_coef: float, rho: float
+    q: jax.Array, entropy: jax.Array, scale: jax.Array, entropy_coef: float, rho: float
 ) -> jax.Array:
-    """mean_t rho^t mean_b -(alpha * entropy + q / S) over H + 1 latents; (H+1, B) inputs.
+    """mean_t rho^t mean_b -(alpha * entropy + q / S) over H + 1 latents; (H+1, B) inputs
+    (entropy: the config's `entropy_form`, PolicyInfo.entropy).
 
     Like [T], the mean over t is not divided by sum rho^t.
     """
-    per_t = jnp.mean(-(entropy_coef * scaled_entropy + q / scale), axis=1)  # (H+1,)
+    per_t = jnp.mean(-(entropy_coef * entropy + q / scale), axis=1)  # (H+1,)
     return jnp.mean(rho_weights(rho, q.shape[0]) * per_t)
+
+
+def termination_loss(logits: jax.Array, terminated: jax.Array) -> jax.Array:
+    """mean BCE(sigmoid(logits), terminated) over (H, B), unweighted as [T]'s episodic mode."""
+    return jnp.mean(optax.sigmoid_binary_cross_entropy(logits, terminated))

@@ -100,6 +100,9 @@ def estimate_value(
       penalty of z_{t+1} discounted like the reward at t; the Qs at z_H are reused for V.
     - 'fowm': c std_k Q(z_t, a_t) at every candidate step and at (z_H, pi(z_H)).
     No dropout at planning time; std is the unbiased (ddof=1) ensemble std, as torch's.
+    With cfg.episodic ([T] `_estimate_value`), a trajectory is dead from the first predicted
+    latent with P(terminated) > 0.5 on: the reward of the step that arrives there still counts,
+    later rewards, the penalties of dead latents and the bootstrap Q do not.
     """
     H = actions.shape[0]
     k_pair, k_pi = jax.random.split(key)
@@ -110,27 +113,37 @@ def estimate_value(
     def q_all(z_, a_):  # (K, N)
         return two_hot_inv(wm.Q(params["q"], cfg, z_, a_, task), cfg.vmin, cfg.vmax)
 
+    def alive_after(z_next, alive):  # (N,) 1 until a predicted termination, then 0
+        if not cfg.episodic:
+            return alive
+        dead = jax.nn.sigmoid(wm.termination_logit(params, cfg, z_next, task)) > 0.5
+        return alive * (1.0 - dead.astype(alive.dtype))
+
     def step(carry, inputs):
-        z_t, ret, disc = carry
+        z_t, ret, disc, alive = carry
         a_t, k_t = inputs
         r_t = two_hot_inv(wm.reward(params, cfg, z_t, a_t, task), cfg.vmin, cfg.vmax)  # (N,)
         pen_t = jnp.zeros_like(r_t)
         if cfg.uncertainty == "fowm":
             pen_t = c * jnp.std(q_all(z_t, a_t), axis=0, ddof=1)
         z_next = wm.next(params, cfg, z_t, a_t, task)
+        alive_next = alive_after(z_next, alive)
         qs = jnp.zeros((cfg.num_q, z.shape[0]), z.dtype)
         if cfg.uncertainty == "tdmpc2":
             a_pi, _ = wm.pi(params, cfg, z_next, task, k_t)
             qs = q_all(z_next, a_pi)
-            pen_t = c * jnp.abs(jnp.mean(qs)) * jnp.std(qs, axis=0, ddof=1)
-        ret = ret + disc * (r_t - pen_t)
-        return (z_next, ret, disc * cfg.discount), qs
+            # the penalty belongs to z_{t+1}: none once the trajectory has ended there
+            pen_t = alive_next * c * jnp.abs(jnp.mean(qs)) * jnp.std(qs, axis=0, ddof=1)
+        else:
+            pen_t = alive * pen_t
+        ret = ret + disc * (alive * r_t - pen_t)
+        return (z_next, ret, disc * cfg.discount, alive_next), qs
 
     zeros = jnp.zeros((z.shape[0],), z.dtype)
     # pi_keys[t + 1] draws the policy action at z_{t+1}, whichever form, so all forms agree
     # exactly when the coefficient is 0.
-    (z_H, ret, disc), qs_steps = jax.lax.scan(
-        step, (z, zeros, jnp.float32(1.0)), (actions, pi_keys[1:])
+    (z_H, ret, disc, alive), qs_steps = jax.lax.scan(
+        step, (z, zeros, jnp.float32(1.0), jnp.ones_like(zeros)), (actions, pi_keys[1:])
     )
     if cfg.uncertainty == "tdmpc2":
         q_H = qs_steps[-1][pair]  # (2, N): already at (z_H, pi(z_H)), penalised in the scan
@@ -143,7 +156,7 @@ def estimate_value(
         else:  # only the two drawn heads are evaluated
             q_logits = wm.Q(wm.select_members(params["q"], pair), cfg, z_H, a_pi, task)
             q_H, pen_H = two_hot_inv(q_logits, cfg.vmin, cfg.vmax), zeros
-    return ret + disc * (jnp.mean(q_H, axis=0) - pen_H)
+    return ret + disc * alive * (jnp.mean(q_H, axis=0) - pen_H)
 
 
 def plan_one(

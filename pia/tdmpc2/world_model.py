@@ -19,11 +19,12 @@ from pia.tdmpc2.math import gaussian_logprob, simnorm, squash_log_std, tanh_log_
 
 
 def init(key: jax.Array, cfg: TDMPC2Config, obs_dim: int, act_dim: int) -> dict:
-    """Parameters {encoder, dynamics, reward, q (stacked K), pi} ([T] WorldModel + init)."""
+    """Parameters {encoder, dynamics, reward, q (stacked K), pi}, plus termination when
+    cfg.episodic ([T] WorldModel + init)."""
     k_enc, k_dyn, k_rew, k_q, k_pi = jax.random.split(key, 5)
     L, T, H = cfg.latent_dim, cfg.task_dim, cfg.mlp_dim
     enc_hidden = max(cfg.num_enc_layers - 1, 1) * [cfg.enc_dim]
-    return {
+    params = {
         "encoder": nets.init_mlp(k_enc, obs_dim + T, enc_hidden, L, out_norm=True),
         "dynamics": nets.init_mlp(k_dyn, L + T + act_dim, [H, H], L, out_norm=True),
         "reward": nets.init_mlp(k_rew, L + T + act_dim, [H, H], cfg.num_bins, zero_out=True),
@@ -34,6 +35,10 @@ def init(key: jax.Array, cfg: TDMPC2Config, obs_dim: int, act_dim: int) -> dict:
         ),
         "pi": nets.init_mlp(k_pi, L + T, [H, H], 2 * act_dim),
     }
+    if cfg.episodic:  # its own key: the other components are the same with or without it
+        k_term = jax.random.fold_in(key, 6)
+        params["termination"] = nets.init_mlp(k_term, L + T, [H, H], 1)
+    return params
 
 
 def task_vector(cfg: TDMPC2Config, track_id: jax.Array, source_id: jax.Array) -> jax.Array:
@@ -78,6 +83,11 @@ def reward(params: dict, cfg: TDMPC2Config, z: jax.Array, a: jax.Array, task: ja
     return nets.mlp(params["reward"], _cat(z, task, a))
 
 
+def termination_logit(params: dict, cfg: TDMPC2Config, z: jax.Array, task: jax.Array):
+    """(...,) logit of P(episode terminated on arriving at latent z) ([T] termination)."""
+    return nets.mlp(params["termination"], _cat(z, task))[..., 0]
+
+
 def Q(
     q_params: nets.MLP,
     cfg: TDMPC2Config,
@@ -112,6 +122,10 @@ class PolicyInfo(NamedTuple):
     log_std: jax.Array  # (..., A)
     log_prob: jax.Array  # (...,) log-prob of the squashed action (tanh-corrected)
     scaled_entropy: jax.Array  # (...,) -A * Gaussian log-prob before the tanh correction
+
+    def entropy(self, form: str) -> jax.Array:
+        """(...,) the policy loss's entropy term: 'squashed' -log_prob, 'gaussian' scaled."""
+        return -self.log_prob if form == "squashed" else self.scaled_entropy
 
 
 def pi(

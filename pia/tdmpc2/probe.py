@@ -1,0 +1,63 @@
+"""Probe diagnostics: does the learned Q rank actions, and is the policy prior saturated?
+
+A run that fails from the standing start typically has a Q that ignores its first action
+(every steering delta valued alike, or full lock above straight) under a prior that drives
+bang-bang. These probes make that visible in metrics.jsonl while training runs: at a fixed set
+of states (e.g. rest in the grid slot, states drawn once from the offline data) they evaluate
+Q for three first actions, steering delta -1 / 0 / +1 with the throttle pressed and the brake
+released, and the prior's deterministic action there.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pia.tdmpc2 import world_model as wm
+from pia.tdmpc2.config import TDMPC2Config
+
+PROBE_STEER = (-1.0, 0.0, 1.0)
+"""First-action steering deltas probed (action units: -1 = full rate to the right)."""
+PROBE_NAMES = ("right", "straight", "left")
+
+
+def probe_actions(act_dim: int = 3) -> np.ndarray:
+    """(3, A) actions [steer, throttle +1, brake -1] for each of PROBE_STEER."""
+    if act_dim != 3:
+        raise ValueError(f"probes assume the racing actions [steer, throttle, brake], A={act_dim}")
+    return np.array([[s, 1.0, -1.0] for s in PROBE_STEER], np.float32)
+
+
+def _q_and_prior(params, cfg, obs, task, actions):
+    z = wm.encode(params, cfg, obs, task)  # (S, L)
+    S, M = obs.shape[0], actions.shape[0]
+    z_m = jnp.broadcast_to(z[:, None], (S, M, z.shape[-1]))  # (S, M, L)
+    a_m = jnp.broadcast_to(actions[None], (S, M, actions.shape[-1]))  # (S, M, A)
+    task_m = jnp.broadcast_to(task[:, None], (S, M, task.shape[-1]))
+    q = jnp.mean(wm.Q_values(wm.Q(params["q"], cfg, z_m, a_m, task_m), cfg), axis=0)  # (S, M)
+    prior, _ = wm.pi(params, cfg, z, task, None)  # (S, A) tanh(mu)
+    return q, prior
+
+
+q_and_prior = jax.jit(_q_and_prior, static_argnames="cfg")
+
+
+def probe_metrics(params: dict, cfg: TDMPC2Config, name: str, obs, track_id, source_id) -> dict:
+    """Namespaced floats for probe set `name`: obs (S, D), ids (S,).
+
+    probe/<name>_q_<right|straight|left>: mean Q (all heads) of each first action;
+    probe/<name>_q_spread: mean over states of max - min over the three;
+    probe/<name>_straight_margin: mean of Q(straight) - max(Q(right), Q(left)) (> 0: straight
+    ranked first, the true ranking from rest); probe/<name>_prior_steer_abs: mean |steer| of
+    the prior's tanh(mu).
+    """
+    obs = jnp.asarray(obs, jnp.float32)
+    task = wm.task_vector(cfg, jnp.asarray(track_id, jnp.int32), jnp.asarray(source_id, jnp.int32))
+    q, prior = q_and_prior(params, cfg, obs, task, jnp.asarray(probe_actions()))
+    q, prior = np.asarray(q, np.float64), np.asarray(prior, np.float64)  # (S, 3), (S, A)
+    out = {f"probe/{name}_q_{k}": float(q[:, i].mean()) for i, k in enumerate(PROBE_NAMES)}
+    out[f"probe/{name}_q_spread"] = float((q.max(axis=1) - q.min(axis=1)).mean())
+    out[f"probe/{name}_straight_margin"] = float((q[:, 1] - np.maximum(q[:, 0], q[:, 2])).mean())
+    out[f"probe/{name}_prior_steer_abs"] = float(np.abs(prior[:, 0]).mean())
+    return out
