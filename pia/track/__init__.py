@@ -20,6 +20,7 @@ from pia.track.catalog import (
 from pia.track.geometry import Projection, Raceline, Track
 from pia.track.procedural import generate_layout, rounded_rectangle_points
 from pia.track.tumftm import TrackFileError, read_centerline, read_raceline
+from pia.track.validate import TrackGeometryError
 
 __all__ = [
     "BUILTIN_SPLITS",
@@ -29,6 +30,7 @@ __all__ = [
     "Raceline",
     "Track",
     "TrackFileError",
+    "TrackGeometryError",
     "builtin_track_names",
     "circle_track",
     "load_track",
@@ -119,14 +121,15 @@ def _builtin(name: str) -> Track:
 @lru_cache(maxsize=64)
 def _from_tumftm(folder: str, stem: str) -> Track:
     base = Path(folder)
-    xy, w_right, w_left = read_centerline(base / "centerlines" / f"{stem}.csv")
-    return Track.from_centerline(stem, xy, w_right, w_left, source=str(base / stem))
+    csv = base / "centerlines" / f"{stem}.csv"
+    xy, w_right, w_left = read_centerline(csv)
+    return Track.from_centerline(stem, xy, w_right, w_left, source=str(base / stem), where=str(csv))
 
 
 @lru_cache(maxsize=64)
 def _from_csv(path: str) -> Track:
     xy, w_right, w_left = read_centerline(Path(path))
-    return Track.from_centerline(Path(path).stem, xy, w_right, w_left, source=path)
+    return Track.from_centerline(Path(path).stem, xy, w_right, w_left, source=path, where=path)
 
 
 def tumftm_raceline(stem: str, tracks_dir: str | Path | None = None) -> np.ndarray:

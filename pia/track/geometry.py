@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pia.track import kernels
+from pia.track import kernels, validate
 from pia.track.corridor import Corridor
 from pia.track.curves import ClosedCurve
 from pia.track.raceline import RacelineConfig, min_curvature_line
@@ -108,18 +108,37 @@ class Track:
         raceline_xy: np.ndarray | None = None,
         raceline_config: RacelineConfig | None = None,
         source: str = "builtin",
+        where: str = "array input",
     ) -> Track:
         """Build a track from centerline points (M, 2) in driving order (not closed) and the
-        border distances per point; the racing line is optimised unless one is given."""
-        widths = np.stack([width_right_m, width_left_m], axis=1)
-        center, w = ClosedCurve.through_points(points_xy, CENTER_SPACING_M, widths)
+        border distances per point; the racing line is optimised unless one is given.
+
+        The input and the resulting geometry are checked first (pia.track.validate): a
+        TrackGeometryError names `where` (a file path, or 'array input') and the index."""
+        pts, wr_in, wl_in = validate.centerline_input(points_xy, width_right_m, width_left_m, where)
+        center, w = ClosedCurve.through_points(pts, CENTER_SPACING_M, np.stack([wr_in, wl_in], 1))
         wr, wl = w[:, 0].copy(), w[:, 1].copy()
+        cfg = raceline_config or RacelineConfig()
+        validate.track_geometry(
+            center.xy,
+            center.curvature_1pm,
+            center.length_m,
+            wl,
+            wr,
+            _offset(center.xy, center.heading_rad, wl),
+            _offset(center.xy, center.heading_rad, -wr),
+            pts,
+            where,
+            margin_m=cfg.margin_m if raceline_xy is None else None,
+        )
         if raceline_xy is None:
-            cfg = raceline_config or RacelineConfig()
             line_xy, line_center_s = min_curvature_line(center, wl, wr, cfg)
         else:
-            line_xy = np.asarray(raceline_xy, dtype=np.float64)
-            line_center_s, _ = center.locate(line_xy, center.nearest_s(line_xy))
+            line_xy = validate.raceline_input(raceline_xy, where)
+            line_center_s, offset = center.locate(line_xy, center.nearest_s(line_xy))
+            validate.raceline_inside(
+                line_xy, offset, *_widths(center, wl, wr, line_center_s), where
+            )
         line, _ = ClosedCurve.through_points(line_xy, CENTER_SPACING_M)
         raceline = _raceline_map(line, line_xy, np.asarray(line_center_s), center.length_m)
         return cls(name, center, wl, wr, raceline, source)
@@ -156,8 +175,7 @@ class Track:
         return self._border(-self.width_right_m)
 
     def _border(self, offset_m: np.ndarray) -> np.ndarray:
-        h = self.heading_rad
-        out = self.xy + offset_m[:, None] * np.stack([-np.sin(h), np.cos(h)], axis=1)
+        out = _offset(self.xy, self.heading_rad, offset_m)
         out.setflags(write=False)
         return out
 
@@ -301,9 +319,13 @@ class Track:
         (R, 0) heading +y; the left border (inside) is at R - W/2."""
         from pia.track.procedural import circle_points
 
+        where = f"Track.circle(radius_m={radius_m!r}, width_m={width_m!r})"
+        _check_sizes(where, radius_m=radius_m, width_m=width_m, spacing_m=spacing_m)
         pts = circle_points(radius_m, spacing_m)
         half = np.full(pts.shape[0], 0.5 * width_m)
-        return cls.from_centerline(f"circle-{radius_m:g}", pts, half, half, source="analytic")
+        return cls.from_centerline(
+            f"circle-{radius_m:g}", pts, half, half, source="analytic", where=where
+        )
 
     @classmethod
     def stadium(
@@ -313,10 +335,16 @@ class Track:
         radius_m, starting at the middle of the lower straight heading +x."""
         from pia.track.procedural import stadium_points
 
+        where = (
+            f"Track.stadium(straight_m={straight_m!r}, radius_m={radius_m!r}, width_m={width_m!r})"
+        )
+        _check_sizes(
+            where, straight_m=straight_m, radius_m=radius_m, width_m=width_m, spacing_m=spacing_m
+        )
         pts = stadium_points(straight_m, radius_m, spacing_m)
         half = np.full(pts.shape[0], 0.5 * width_m)
         return cls.from_centerline(
-            f"stadium-{straight_m:g}-{radius_m:g}", pts, half, half, source="analytic"
+            f"stadium-{straight_m:g}-{radius_m:g}", pts, half, half, source="analytic", where=where
         )
 
 
@@ -338,6 +366,32 @@ def _raceline_map(
     own = np.unwrap(np.roll(own, -k), period=line.length_m)
     cs = np.maximum.accumulate(cs)
     return Raceline(line, cs, own, center_length_m)
+
+
+def _check_sizes(where: str, **sizes_m: float) -> None:
+    """TrackGeometryError unless every size (m) of an analytic track is finite and > 0."""
+    for name, value in sizes_m.items():
+        try:
+            ok = bool(np.isfinite(value) and value > 0.0)
+        except TypeError:
+            ok = False
+        if not ok:
+            raise validate.TrackGeometryError(
+                f"{where}: {name} must be finite and > 0, got {value!r}"
+            )
+
+
+def _offset(xy: np.ndarray, heading_rad: np.ndarray, offset_m: np.ndarray) -> np.ndarray:
+    """(M, 2) points offset_m (M,) along the left normal of a curve xy (M, 2)."""
+    return xy + offset_m[:, None] * np.stack([-np.sin(heading_rad), np.cos(heading_rad)], axis=1)
+
+
+def _widths(
+    center: ClosedCurve, wl: np.ndarray, wr: np.ndarray, s_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(left, right) widths (N,) at centerline arclengths s_m (N,)."""
+    per = center.length_m
+    return np.interp(s_m, center.s_m, wl, period=per), np.interp(s_m, center.s_m, wr, period=per)
 
 
 def _as_points(xy: np.ndarray) -> np.ndarray:
