@@ -32,6 +32,14 @@ class ActionConfig:
     steer_lock_deg: float = 240.0
     """Steering-wheel lock of the F317, deg (ACGym steer_map.csv)."""
 
+    def __post_init__(self) -> None:
+        for name in ("steer_rate_deg", "pedal_rate", "steer_lock_deg"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+                raise ValueError(f"ActionConfig.{name} must be a number > 0, got {value!r}")
+            if not np.isfinite(value):
+                raise ValueError(f"ActionConfig.{name} must be finite, got {value!r}")
+
 
 ACTION_SEMANTICS = "acgym-delta-v1"
 """Name of this action convention in dataset manifests (pia.store `action_semantics`):
@@ -41,12 +49,27 @@ INITIAL_HELD = np.array([0.0, -1.0, -1.0])
 """Centred steering, pedals released (ACGym `current_actions` at reset)."""
 
 
+def as_array(action) -> np.ndarray:
+    """The action as a float64 array; ValueError naming it if it is not numeric."""
+    try:
+        return np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"action must be numeric [steer, throttle, brake], got {action!r}"
+        ) from None
+
+
 def validate(action: np.ndarray, num_cars: int) -> np.ndarray:
     """Actions as float64 (N, 3); ValueError on a wrong shape or a non-finite value.
 
     Finite values outside [-1, 1] are clipped (as ACGym clips), not rejected.
     """
-    a = np.asarray(action, dtype=np.float64)
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"action must be numeric [steer, throttle, brake], got {action!r}"
+        ) from None
     if a.shape == (3,) and num_cars == 1:
         a = a[None]
     if a.shape != (num_cars, 3):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from pia.env.actions import ActionConfig
 from pia.params import SURFACE_GRIP
 
@@ -57,6 +59,25 @@ class EnvConfig:
     """Delta-action integration (pia.env.actions)."""
 
     def __post_init__(self) -> None:
+        # Types first, so a string or NaN from a config file is named here, not met as a
+        # numpy error (or a silent float limit) mid-episode.
+        for name in ("max_episode_steps", "wheels_out_limit"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer):
+                raise ValueError(f"{name} must be an int, got {value!r}")
+        for name in (
+            "green_gain_per_lap", "reward_alpha_per_m", "low_speed_grace_s", "track_width_m",
+            "mixed_line_prob",
+        ):  # fmt: skip
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+                raise ValueError(f"{name} must be a number, got {value!r}")
+            if not np.isfinite(value) or value < 0.0:
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if not self.track_width_m > 0.0:
+            raise ValueError(f"track_width_m must be > 0, got {self.track_width_m!r}")
+        if not isinstance(self.actions, ActionConfig):
+            raise ValueError(f"actions must be an ActionConfig, got {self.actions!r}")
         if self.surface not in SURFACE_GRIP:
             raise ValueError(f"surface {self.surface!r}: choose one of {sorted(SURFACE_GRIP)}")
         if self.low_speed_rule not in LOW_SPEED_RULES:
@@ -71,8 +92,12 @@ class EnvConfig:
             raise ValueError(f"wheels_out_limit must be in 1..4, got {self.wheels_out_limit}")
         if not 0.0 <= self.mixed_line_prob <= 1.0:
             raise ValueError(f"mixed_line_prob must be in [0, 1], got {self.mixed_line_prob}")
-        lo, hi = self.random_start_speed_frac
-        if not 0.0 <= lo <= hi:
+        frac = self.random_start_speed_frac
+        try:
+            lo, hi = (float(v) for v in frac)
+        except (TypeError, ValueError):
+            raise ValueError(f"random_start_speed_frac must be (lo, hi), got {frac!r}") from None
+        if not (np.isfinite(hi) and 0.0 <= lo <= hi):
             raise ValueError(f"random_start_speed_frac must be 0 <= lo <= hi, got {(lo, hi)}")
 
     @property

@@ -12,6 +12,7 @@ import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import gymnasium
 import numpy as np
 
 from pia.dynamics.gearbox import shift
@@ -29,6 +30,11 @@ WHEEL_TEST_MARGIN_M = 3.0
 of wheel reach (Table 3 l_f, track width) + 1.17 m for border-width changes along s."""
 MAX_LAPS = 128
 """Lap-time slots kept per car (600 s episodes of >= 5 s laps); count and best go beyond."""
+
+
+class ResetNeeded(gymnasium.error.ResetNeeded, RuntimeError):
+    """step() (or render()) called before reset(), or after the episode ended (gymnasium's
+    ResetNeeded; also a RuntimeError, which the single env raised before)."""
 
 
 def bucket_size(k: int) -> int:
@@ -129,8 +135,8 @@ class RacingCore:
         cfg: EnvConfig | None = None,
         params: CarParams = F3,
     ):
-        if num_cars < 1:
-            raise ValueError(f"num_cars must be >= 1, got {num_cars}")
+        if isinstance(num_cars, bool) or not isinstance(num_cars, int | np.integer) or num_cars < 1:
+            raise ValueError(f"num_cars (num_envs) must be an int >= 1, got {num_cars!r}")
         cfg = cfg or EnvConfig()
         self.track, self.dynamics, self.n, self.cfg, self.params = (
             track, dynamics, num_cars, cfg, params,
@@ -262,8 +268,10 @@ class RacingCore:
     def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Advance all live cars; returns obs (N, 125), reward (N,), terminated (N,),
         truncated (N,). Cars already done must be reset first (they would stay frozen)."""
-        a = act.validate(action, self.n)
         st = self.state
+        if st.tel is None:
+            raise ResetNeeded("Cannot call step() before calling reset()")
+        a = act.validate(action, self.n)
         live = st.reason == 0
         if not live.any():  # every car waits for its reset
             none = np.zeros(self.n, dtype=bool)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -12,8 +13,9 @@ import numpy as np
 
 from pia.dynamics.protocol import Dynamics
 from pia.dynamics.registry import make_dynamics
+from pia.env import actions as act
 from pia.env.config import EnvConfig
-from pia.env.core import RacingCore
+from pia.env.core import RacingCore, ResetNeeded
 from pia.env.observation import OBS_DIM
 
 DEFAULT_TRACK = "oval"
@@ -32,12 +34,43 @@ def action_space() -> gymnasium.spaces.Box:
 
 def make_config(config: EnvConfig | None = None, **overrides: Any) -> EnvConfig:
     """An EnvConfig from a base config and keyword overrides (None values are ignored)."""
+    if config is not None and not isinstance(config, EnvConfig):
+        raise TypeError(f"config must be an EnvConfig, got {type(config).__name__}")
     base = config or EnvConfig()
     fields = {k: v for k, v in overrides.items() if v is not None}
     unknown = sorted(set(fields) - set(EnvConfig.__dataclass_fields__))
     if unknown:
-        raise TypeError(f"unknown environment option(s) {unknown}")
+        raise TypeError(
+            f"unknown environment option(s) {unknown}; EnvConfig fields are "
+            f"{sorted(EnvConfig.__dataclass_fields__)}"
+        )
     return EnvConfig(**{**base.__dict__, **fields})
+
+
+TRACK_ATTRIBUTES = ("length_m", "raceline", "start_xy", "project", "ray_distances", "contains")
+"""What the core uses of a track object (pia.track.Track has them all)."""
+DYNAMICS_ATTRIBUTES = ("state_dim", "initial_state", "step", "telemetry")
+"""What the core uses of a dynamics object (pia.dynamics.protocol.Dynamics)."""
+
+
+def time_limit_steps(env: gymnasium.Env) -> int | None:
+    """max_episode_steps of the gymnasium TimeLimit wrapping `env` in the current call, else
+    None.
+
+    gymnasium >= 1.0's make(max_episode_steps=N) passes N only to its TimeLimit wrapper
+    (not the env, nor `env.unwrapped.spec`: Gymnasium issue #871), so the env cannot name
+    the truncation. A wrapper's reset calls the env's reset, so the wrapper is `self` in a
+    frame up the stack: found there, the env truncates at the same step itself, with
+    reason 'time_limit' (also under SyncVectorEnv, and for a TimeLimit applied by hand)."""
+    frame = sys._getframe(1)
+    for _ in range(32):  # gymnasium stacks a handful of wrappers; stop well before deep stacks
+        if frame is None:
+            return None
+        obj = frame.f_locals.get("self")
+        if isinstance(obj, gymnasium.wrappers.TimeLimit) and obj.unwrapped is env:
+            return int(obj._max_episode_steps)
+        frame = frame.f_back
+    return None
 
 
 def make_core(
@@ -52,9 +85,22 @@ def make_core(
     or a name for pia.track.load_track; `dynamics` a registry name or a Dynamics object."""
     from pia.track import load_track
 
+    cfg = make_config(config, **overrides)
     track_obj = load_track(track, tracks_dir=tracks_dir) if isinstance(track, str | Path) else track
+    missing = [a for a in TRACK_ATTRIBUTES if not hasattr(track_obj, a)]
+    if missing:
+        raise TypeError(
+            f"track must be a name, a CSV path or a pia.track.Track, got "
+            f"{type(track).__name__} (lacks {missing})"
+        )
     dyn = make_dynamics(dynamics) if isinstance(dynamics, str) else dynamics
-    return RacingCore(track_obj, dyn, num_cars, make_config(config, **overrides))
+    missing = [a for a in DYNAMICS_ATTRIBUTES if not hasattr(dyn, a)]
+    if missing:
+        raise TypeError(
+            f"dynamics must be a registry name or a Dynamics object, got "
+            f"{type(dynamics).__name__} (lacks {missing})"
+        )
+    return RacingCore(track_obj, dyn, num_cars, cfg)
 
 
 class RacingEnv(gymnasium.Env):
@@ -126,6 +172,8 @@ class RacingEnv(gymnasium.Env):
             cfg = make_config(cfg, actions=dataclasses.replace(cfg.actions, relative=False))
         self.core = make_core(1, track, dynamics, tracks_dir, cfg)
         self.render_mode = render_mode
+        if extra_info is not None and not isinstance(extra_info, Mapping):
+            raise TypeError(f"extra_info must be a mapping, got {type(extra_info).__name__}")
         self.extra_info = dict(extra_info or {})
         self.observation_space = observation_space()
         self.action_space = action_space()
@@ -134,18 +182,23 @@ class RacingEnv(gymnasium.Env):
         super().reset(seed=seed)
         if seed is not None:
             self.core.seed([seed])
-        spec_steps = getattr(self.spec, "max_episode_steps", None)
-        if spec_steps is not None and spec_steps != self.core.cfg.max_episode_steps:
-            # gymnasium.make(max_episode_steps=...) keeps the kwarg for its TimeLimit wrapper;
-            # honour it here too so the info reason says 'time_limit'.
-            self.core.cfg = make_config(self.core.cfg, max_episode_steps=spec_steps)
+        limit = time_limit_steps(self) or getattr(self.spec, "max_episode_steps", None)
+        if limit is not None and limit != self.core.cfg.max_episode_steps:
+            # gymnasium.make(max_episode_steps=...) (or a TimeLimit wrapper) sets the episode
+            # length: the core truncates at the same step and says 'time_limit'.
+            self.core.cfg = make_config(self.core.cfg, max_episode_steps=limit)
         obs = self.core.reset()
         return obs[0].astype(np.float32), self._info()
 
     def step(self, action):
+        if self.core.state.tel is None:
+            raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         if self.core.state.reason[0] != 0:
-            raise RuntimeError("the episode has ended: call reset() before step()")
-        obs, r, term, trunc = self.core.step(np.asarray(action, dtype=np.float64)[None])
+            raise ResetNeeded("the episode has ended: call env.reset() before env.step()")
+        a = act.as_array(action)
+        if a.shape != (3,):
+            raise ValueError(f"action must have shape (3,) [steer, throttle, brake], got {a.shape}")
+        obs, r, term, trunc = self.core.step(a[None])  # the core checks finite, clips
         return obs[0].astype(np.float32), float(r[0]), bool(term[0]), bool(trunc[0]), self._info()
 
     def _info(self) -> dict:
@@ -154,6 +207,8 @@ class RacingEnv(gymnasium.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
+        if self.core.state.tel is None:
+            raise ResetNeeded("Cannot call env.render() before calling env.reset()")
         from pia.env.render import render_topdown
 
         return render_topdown(self.core, car=0)

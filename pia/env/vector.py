@@ -18,6 +18,7 @@ from gymnasium.vector.utils import batch_space
 
 from pia.dynamics.protocol import Dynamics
 from pia.env.config import EnvConfig
+from pia.env.core import ResetNeeded
 from pia.env.racing import DEFAULT_TRACK, action_space, make_config, make_core, observation_space
 
 
@@ -47,7 +48,14 @@ class RacingVectorEnv(VectorEnv):
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
         **overrides: Any,
     ):
-        mode = AutoresetMode(autoreset_mode)
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(
+                f"autoreset_mode {autoreset_mode!r}: choose 'NextStep' or 'SameStep'"
+            ) from None
         if mode == AutoresetMode.DISABLED:
             raise ValueError("autoreset_mode 'Disabled' is not supported: use NextStep/SameStep")
         cfg = make_config(
@@ -58,6 +66,8 @@ class RacingVectorEnv(VectorEnv):
         self.core = make_core(num_envs, track, dynamics, tracks_dir, cfg)
         self.num_envs = num_envs
         self.render_mode = render_mode
+        if extra_info is not None and not isinstance(extra_info, Mapping):
+            raise TypeError(f"extra_info must be a mapping, got {type(extra_info).__name__}")
         self.extra_info = dict(extra_info or {})
         self.metadata = {"autoreset_mode": mode, "render_modes": ["rgb_array"], "render_fps": 25}
         self.single_observation_space = observation_space()
@@ -71,6 +81,9 @@ class RacingVectorEnv(VectorEnv):
             seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else seed
             if len(seeds) != self.num_envs:
                 raise ValueError(f"need {self.num_envs} seeds, got {len(seeds)}")
+            for i, s in enumerate(seeds):
+                if s is not None and (isinstance(s, bool) or not isinstance(s, int) or s < 0):
+                    raise ValueError(f"seed of env {i} must be an int >= 0 or None, got {s!r}")
             self.core.seed(list(seeds))
             self._np_random, self._np_random_seed = gymnasium.utils.seeding.np_random(
                 seed if isinstance(seed, int) else None
@@ -113,6 +126,8 @@ class RacingVectorEnv(VectorEnv):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
+        if self.core.state.tel is None:
+            raise ResetNeeded("Cannot call env.render() before calling env.reset()")
         from pia.env.render import render_topdown
 
         return render_topdown(self.core, car=None)

@@ -83,6 +83,9 @@ def load_track(name: str, tracks_dir: str | Path | None = None) -> Track:
     Real circuits are read from tracks_dir (a copy of the TUMFTM racetrack-database with
     centerlines/ and racelines/), else from $PIA_TRACKS_DIR. Tracks are cached per process.
     """
+    if not isinstance(name, str | Path):
+        raise TypeError(f"track name must be a str or a path, got {type(name).__name__}")
+    name = str(name)
     if name in BUILTIN_LAYOUTS or name == OVAL_NAME:
         return _builtin(name)
     path = Path(name)
@@ -90,17 +93,21 @@ def load_track(name: str, tracks_dir: str | Path | None = None) -> Track:
         return _from_csv(str(path.resolve()))
     stem = PAPER_CODES.get(name.upper(), name) if name.upper() in PAPER_CODES else name
     folder = resolve_tracks_dir(tracks_dir)
+    if folder is not None and not (folder / "centerlines").is_dir():
+        given = "tracks_dir" if tracks_dir is not None else f"${TRACKS_DIR_ENV}"
+        raise FileNotFoundError(
+            f"track {name!r}: {given} {str(folder)!r} has no centerlines/ folder (expected a "
+            "copy of the TUMFTM racetrack-database)"
+        )
     stems = _tumftm_stems(folder)
     if stem in stems:
         return _from_tumftm(str(folder.resolve()), stem)
-    if name.upper() in PAPER_CODES or folder is None:
-        if folder is None or not (folder / "centerlines").is_dir():
-            hint = (
-                f"pass tracks_dir=... or set ${TRACKS_DIR_ENV} to a copy of the TUMFTM "
-                "racetrack-database (folders centerlines/ and racelines/)"
-            )
-            if name.upper() in PAPER_CODES:
-                raise FileNotFoundError(f"track {name!r} (TUMFTM '{stem}') needs real data: {hint}")
+    if name.upper() in PAPER_CODES and folder is None:
+        raise FileNotFoundError(
+            f"track {name!r} (TUMFTM '{stem}') needs real data: pass tracks_dir=... or set "
+            f"${TRACKS_DIR_ENV} to a copy of the TUMFTM racetrack-database (folders "
+            "centerlines/ and racelines/)"
+        )
     raise ValueError(
         f"unknown track {name!r}; choose a built-in track {builtin_track_names()}, a paper code "
         f"{sorted(PAPER_CODES)}, a TUMFTM stem {stems or '(no data folder found)'} "
