@@ -14,8 +14,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError) as err:
-        # Bad configuration or missing inputs: one clear line, no traceback.
+    except (ValueError, OSError) as err:
+        # Bad configuration, missing inputs, a file that cannot be read or written (OSError
+        # names it): one clear line, no traceback.
         print(f"cli.py {args.command}: error: {err}", file=sys.stderr)
         return 2
 

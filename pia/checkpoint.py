@@ -7,6 +7,8 @@ import json
 import os
 import platform
 import tempfile
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -82,10 +84,32 @@ def save(path: str | Path, tree: Any, meta: dict) -> None:
 
 
 def load_meta(path: str | Path) -> dict:
+    """The JSON sidecar of a checkpoint; ValueError naming the file if it is not a JSON
+    object (truncated, empty, binary garbage)."""
     path = Path(path).with_suffix(".json")
     if not path.exists():
         raise FileNotFoundError(f"no checkpoint metadata at {path}")
-    return json.loads(path.read_text())
+    try:
+        meta = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path}: checkpoint metadata is not valid JSON ({err})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: checkpoint metadata must be a JSON object")
+    return meta
+
+
+def _read_arrays(path: Path, keys: list[str]) -> dict[str, np.ndarray]:
+    """The arrays `keys` of an `.npz` that are present, read whole (the zip CRC of each is
+    checked then); ValueError naming the file if it is truncated, empty or damaged."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in keys if k in data}
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as err:
+        raise ValueError(
+            f"{path}: checkpoint arrays are unreadable ({type(err).__name__}: {err}); the file "
+            "is truncated or damaged: restore it, or delete this checkpoint (both files) to "
+            "redo its stage"
+        ) from None
 
 
 def load(path: str | Path, template: Any) -> Any:
@@ -99,18 +123,17 @@ def load(path: str | Path, template: Any) -> Any:
     if not path.exists():
         raise FileNotFoundError(f"no checkpoint arrays at {path}")
     leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
+    data = _read_arrays(path, [_key_str(p) for p, _ in leaves])
     out = []
-    with np.load(path, allow_pickle=False) as data:
-        for p, ref in leaves:
-            key = _key_str(p)
-            if key not in data:
-                raise ValueError(f"{path}: array {key!r} missing (checkpoint from another config?)")
-            arr = data[key]
-            ref = np.asarray(ref)
-            if arr.shape != ref.shape or arr.dtype != ref.dtype:
-                raise ValueError(
-                    f"{path}: array {key!r} is {arr.dtype}{arr.shape}, "
-                    f"expected {ref.dtype}{ref.shape}"
-                )
-            out.append(arr)
+    for p, ref in leaves:
+        key = _key_str(p)
+        if key not in data:
+            raise ValueError(f"{path}: array {key!r} missing (checkpoint from another config?)")
+        arr = data[key]
+        ref = np.asarray(ref)
+        if arr.shape != ref.shape or arr.dtype != ref.dtype:
+            raise ValueError(
+                f"{path}: array {key!r} is {arr.dtype}{arr.shape}, expected {ref.dtype}{ref.shape}"
+            )
+        out.append(arr)
     return jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(a) for a in out])

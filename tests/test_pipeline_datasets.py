@@ -153,9 +153,10 @@ def test_generated_plus_external_buffer_feeds_the_pretrain_sampler(tmp_path, mon
     cfg = run.load_config()
     generated, external = json.loads(run.buffer_path.read_text())["datasets"]
     assert generated["path"] == "datasets/ode-redwood" and "external" not in generated
+    assert external.pop("fingerprint").startswith("sha256:")
     assert external == {"path": str(tmp_path / "ac"), "external": True, "source": "target",
                         "track": USER_TRACK, "dynamics": "assetto_corsa", "fraction": 0.5,
-                        "episodes": 4}  # fmt: skip
+                        "episodes": 4, "transitions": 48}  # fmt: skip
 
     vocab = track_vocab(cfg)
     assert vocab == sorted(["redwood", USER_TRACK])

@@ -24,14 +24,16 @@ def builtin_presets() -> dict[str, RunConfig]:
 
 
 def resolve(args: argparse.Namespace) -> tuple[RunDir, RunConfig]:
-    """The run directory and its config: the preset with the flags applied, or the config
-    stored in an existing run directory (then flags must agree with it)."""
+    """The run directory and its config: the preset with the flags applied, every field
+    validated and every track loaded, then the run directory checked against it (a
+    different, missing or damaged config.json is refused); nothing is written yet."""
     table = builtin_presets()
     if args.preset not in table:
-        raise ValueError(f"unknown preset {args.preset!r}; choose one of {sorted(table)}")
+        raise ValueError(f"--preset {args.preset!r}: choose one of {sorted(table)}")
     run = RunDir(Path(args.run_dir or f"runs/{args.preset}"))
     cfg = flags.apply(table[args.preset], flags.overrides(args))
     _check_tracks(cfg)
+    run.check(cfg)
     return run, cfg
 
 
@@ -45,11 +47,21 @@ def _check_tracks(cfg: RunConfig) -> None:
 
     external_datasets(cfg.buffer)
     b = cfg.buffer
-    for name in sorted({cfg.finetune.track, *b.sim_tracks, *b.ode_tracks}):
+    named = [("--finetune.track", cfg.finetune.track)]
+    named += [("--buffer.sim_tracks", t) for t in b.sim_tracks]
+    named += [("--buffer.ode_tracks", t) for t in b.ode_tracks]
+    for where, name in named:
+        if not name:
+            raise ValueError(f"{where} is empty: name a track (a built-in name or a track file)")
         try:
             load_track(name)
-        except (ValueError, FileNotFoundError) as err:
-            raise ValueError(f"bad track {name!r} in the configuration: {err}") from None
+        except (ValueError, FileNotFoundError, OSError) as err:
+            raise ValueError(f"{where} {name!r}: not a loadable track ({err})") from None
+
+
+def _require(path: Path, what: str) -> None:
+    if not path.exists():
+        raise FileNotFoundError(f"{path} not found: {what}")
 
 
 def _print(obj) -> None:
@@ -66,18 +78,23 @@ def cmd_build_buffer(args) -> int:
 
 
 def cmd_pretrain(args) -> int:
+    from pia.pipeline.buffer import verify_buffer
     from pia.pipeline.pretrain import pretrain
 
     run, cfg = resolve(args)
+    verify_buffer(run)
     run.prepare(cfg)
     _print(pretrain(run, cfg))
     return 0
 
 
 def cmd_finetune(args) -> int:
+    from pia.pipeline.buffer import verify_buffer
     from pia.pipeline.finetune import finetune
 
     run, cfg = resolve(args)
+    verify_buffer(run)
+    _require(run.checkpoints / "pretrained.json", f"run `cli.py pretrain --run-dir {run.root}`")
     run.prepare(cfg)
     _print(finetune(run, cfg))
     return 0
@@ -102,11 +119,17 @@ def cmd_run(args) -> int:
 
 
 def cmd_eval(args) -> int:
-    from pia.pipeline.evaluate import evaluate
+    from pia.pipeline.evaluate import evaluate, latest_checkpoint
 
     run, cfg = resolve(args)
+    if args.checkpoint:
+        path = Path(args.checkpoint)
+        path = path.with_suffix("") if path.suffix in (".json", ".npz") else path
+        _require(path.with_suffix(".json"), "--checkpoint names no checkpoint (PATH.json)")
+    else:
+        path = latest_checkpoint(run)
     run.prepare(cfg)
-    result = evaluate(run, cfg, Path(args.checkpoint) if args.checkpoint else None)
+    result = evaluate(run, cfg, path)
     _print({"checkpoint": result["checkpoint"], "metrics": result["metrics"]})
     return 0
 
@@ -115,6 +138,11 @@ def cmd_report(args) -> int:
     from pia.pipeline.report import report
 
     run = RunDir(Path(args.run_dir or f"runs/{args.preset}"))
+    if run.root.exists() and not run.root.is_dir():
+        raise ValueError(f"--run-dir {run.root} is a file, not a run directory")
+    cfg = run.load_config()
+    run.check(cfg)
+    run.check_writable()
     result = report(run, plots=not args.no_plots)
     print((run.report / "appendix_e.md").read_text())
     print("artefacts:", *result["files"], sep="\n  ")

@@ -18,7 +18,8 @@ import numpy as np
 
 from pia.env.actions import ACTION_SEMANTICS
 from pia.pipeline.config import BufferConfig, RunConfig, parse_dataset
-from pia.pipeline.rundir import RunDir, write_json_atomic
+from pia.pipeline.fingerprint import dataset_record, describe_change, digest
+from pia.pipeline.rundir import RunDir, config_digest, write_json_atomic
 from pia.progress import Progress
 
 if TYPE_CHECKING:
@@ -241,8 +242,13 @@ def _generate_sac(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -> d
 def build_buffer(run: RunDir, cfg: RunConfig) -> list[dict]:
     """Check the datasets of `buffer.datasets`, generate every dataset of `cfg.buffer` that
     is not complete yet, then write RUN/buffer.json listing B_offline (path, source, track,
-    fraction; generated paths relative to the run root, `buffer.datasets` ones absolute
-    with "external": true)."""
+    fraction, and what was committed: episodes, transitions, fingerprint; generated paths
+    relative to the run root, `buffer.datasets` ones absolute with "external": true).
+
+    Once buffer.json exists the stage is done: a rerun checks that every dataset still
+    holds what it records (`verify_buffer`) and returns its entries, never rewriting it."""
+    if run.buffer_path.exists():
+        return verify_buffer(run)
     specs = dataset_specs(cfg.buffer)
     externals = _open_externals(run, specs, cfg.buffer)
     if not specs and not externals:
@@ -263,6 +269,7 @@ def build_buffer(run: RunDir, cfg: RunConfig) -> list[dict]:
                     "track": spec.track,
                     "dynamics": spec.dynamics,
                     "fraction": spec.fraction,
+                    **dataset_record(path),
                 }
             )
             bar.update(1, dataset=path.name)
@@ -277,10 +284,11 @@ def build_buffer(run: RunDir, cfg: RunConfig) -> list[dict]:
                 "track": ds.meta.track_id,
                 "dynamics": ds.meta.dynamics,
                 "fraction": ext.fraction,
-                "episodes": ds.num_episodes,
+                **dataset_record(ext.path),
             }
         )
-    write_json_atomic(run.buffer_path, {"datasets": entries})
+    blob = {"datasets": entries, "config_sha256": config_digest(cfg)}
+    write_json_atomic(run.buffer_path, blob)
     return entries
 
 
@@ -305,28 +313,67 @@ def _numeric(stats: dict) -> dict:
     return {f"data/{k}": v for k, v in stats.items() if isinstance(v, int | float | bool)}
 
 
-def open_offline(run: RunDir, seed: int) -> list:
-    """The datasets of B_offline as listed in RUN/buffer.json, each sub-sampled to its
-    fraction (by whole episodes, seeded); clear error if the buffer was not built. Paths are
-    relative to the run root, or absolute for entries marked "external"."""
-    import json
+def _entry_path(run: RunDir, entry: dict) -> Path:
+    return Path(entry["path"]) if entry.get("external", False) else run.root / entry["path"]
 
-    from pia.store import Dataset, subsample
 
+def read_buffer(run: RunDir) -> list[dict]:
+    """The entries of RUN/buffer.json; clear errors if it is missing or damaged."""
     if not run.buffer_path.exists():
         raise FileNotFoundError(
             f"{run.buffer_path} not found: run `cli.py build-buffer --run-dir {run.root}` first"
         )
-    out = []
-    for i, entry in enumerate(json.loads(run.buffer_path.read_text())["datasets"]):
+    entries = run.read_json(run.buffer_path).get("datasets")
+    keys = {"path", "fraction"}
+    if not isinstance(entries, list) or not all(
+        isinstance(e, dict) and keys <= set(e) for e in entries
+    ):
+        raise ValueError(
+            f"{run.buffer_path}: 'datasets' must be a list of objects with {sorted(keys)}; "
+            "the file is damaged: restore it, or delete it and rerun build-buffer"
+        )
+    return entries
+
+
+def verify_buffer(run: RunDir) -> list[dict]:
+    """The entries of buffer.json after checking that each dataset exists and still holds
+    what build-buffer recorded (committed counts and content fingerprint, pia.pipeline.
+    fingerprint): a stage never trains on episodes that buffer.json does not list."""
+    entries = read_buffer(run)
+    for entry in entries:
         external = bool(entry.get("external", False))
-        path = Path(entry["path"]) if external else run.root / entry["path"]
+        path = _entry_path(run, entry)
         if not (path / "manifest.json").exists():
             hint = " (a buffer.datasets entry: restore it, or use a new --run-dir)"
             raise FileNotFoundError(
                 f"dataset {path} listed in buffer.json is missing{hint if external else ''}"
             )
-        ds = Dataset.open(path)
+        if "fingerprint" not in entry:  # recorded before fingerprints existed
+            continue
+        change = describe_change(path, entry, dataset_record(path))
+        if change is not None:
+            raise ValueError(
+                f"B_offline changed since build-buffer: {change}. {run.buffer_path} lists "
+                "what the run consumed; restore the dataset as it was, or use a new --run-dir "
+                "(copy the data to a new folder to add episodes)"
+            )
+    return entries
+
+
+def buffer_digest(run: RunDir) -> str:
+    """Names the B_offline of buffer.json (its entries); checkpoints record it."""
+    return digest(read_buffer(run))
+
+
+def open_offline(run: RunDir, seed: int) -> list:
+    """The datasets of B_offline as listed in RUN/buffer.json (verified by `verify_buffer`),
+    each sub-sampled to its fraction (by whole episodes, seeded). Paths are relative to the
+    run root, or absolute for entries marked "external"."""
+    from pia.store import Dataset, subsample
+
+    out = []
+    for i, entry in enumerate(verify_buffer(run)):
+        ds = Dataset.open(_entry_path(run, entry))
         frac = float(entry["fraction"])
         out.append(ds if frac >= 1.0 else subsample(ds, frac, seed=seed + i))
     return out

@@ -14,48 +14,90 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from pia.pipeline.checks import flag, param, validate
+
+MAX_SEED = 1_000_000
+"""Largest --seed: derived seeds (seed * 1000 + 100 * dataset, for SAC's JAX keys) must stay
+below 2**32, where JAX keys wrap around silently and two seeds would share their streams."""
+
+
+def _agent_presets() -> list[str]:
+    from pia.tdmpc2.config import PRESETS
+
+    return sorted(PRESETS)
+
+
+def _uncertainty_forms() -> tuple[str, ...]:
+    from pia.tdmpc2.config import UNCERTAINTY_FORMS
+
+    return UNCERTAINTY_FORMS
+
+
+def _task_conditioning() -> tuple[str, ...]:
+    from pia.tdmpc2.config import TASK_CONDITIONING
+
+    return TASK_CONDITIONING
+
+
+def _surfaces() -> list[str]:
+    from pia.params import SURFACE_GRIP
+
+    return sorted(SURFACE_GRIP)
+
+
+def _dynamics_names() -> list[str]:
+    from pia.dynamics.registry import dynamics_names
+
+    return dynamics_names()
+
+
+def _start_modes() -> tuple[str, ...]:
+    from pia.env.config import START_MODES
+
+    return START_MODES
+
 
 @dataclass(frozen=True)
 class BufferConfig:
     """Stage A: which datasets to generate and merge into B_offline."""
 
-    sim_tracks: tuple[str, ...] = ()
+    sim_tracks: tuple[str, ...] = param((), nonempty=True, unique=True)
     """Tracks with target-simulator datasets (the paper's AC datasets, e.g. its 6T split)."""
-    ode_tracks: tuple[str, ...] = ()
+    ode_tracks: tuple[str, ...] = param((), nonempty=True, unique=True)
     """Tracks with ODE datasets (PIA-MBRL-ODE adds ODE data of the held-out tracks, Sec. 4.2)."""
-    ode_dynamics: str = "ode"
+    ode_dynamics: str = param("ode", choices=("ode", "ode_simplified"))
     """Dynamics of the synthetic datasets: 'ode' or 'ode_simplified' (Appendix F.9)."""
-    generator: str = "driver"
+    generator: str = param("driver", choices=("driver", "sac"))
     """'driver': the reference driver with exploration noise (fast, documented alternative);
     'sac': SAC trained per track and dataset (the paper's generator, Section 4.1)."""
-    episodes: int = 4
+    episodes: int = param(4, lo=1)
     """Episodes per dataset (generator 'driver')."""
-    num_envs: int = 4
+    num_envs: int = param(4, lo=1)
     """Cars driven in parallel per dataset."""
-    max_episode_steps: int = 1500
+    max_episode_steps: int = param(1500, lo=1)
     """Episode cap while generating data, steps at 25 Hz."""
-    driver_noise: float = 0.3
+    driver_noise: float = param(0.3, lo=0)
     """Std of the Gaussian noise added to the reference driver's actions (action units)."""
-    random_action_prob: float = 0.2
+    random_action_prob: float = param(0.2, lo=0, hi=1)
     """Per-step probability that a car's action is replaced by a uniformly random one (one
     step, which the driver then corrects): every state sees large actions too, as SAC's
     exploration provides in the paper's data; the planner samples such actions."""
-    burst_prob: float = 0.001
+    burst_prob: float = param(0.001, lo=0, hi=1)
     """Per-step probability that a car starts a burst of uniformly random actions: the data
     then holds large actions, recoveries and crashes, not only a good driver's narrow band."""
-    burst_steps: int = 6
+    burst_steps: int = param(6, lo=1)
     """Length of a random-action burst, steps (0.24 s at 25 Hz)."""
-    line_start_fraction: float = 0.5
+    line_start_fraction: float = param(0.5, lo=0, hi=1)
     """Share of episodes started at rest on the start line (as finetuning starts); the rest
     start at random points of the lap at a feasible speed, for coverage of the whole lap.
     Generator 'sac': the probability of a line start per reset (env start 'mixed')."""
-    sac_steps: int = 20000
+    sac_steps: int = param(20000, lo=1)
     """Environment steps of SAC per dataset (generator 'sac')."""
-    sim_fraction: float = 1.0
+    sim_fraction: float = param(1.0, lo=0, lo_open=True, hi=1)
     """Fraction of each simulator dataset's episodes used in the buffer (Appendix F.7)."""
-    ode_fraction: float = 1.0
+    ode_fraction: float = param(1.0, lo=0, lo_open=True, hi=1)
     """Fraction of each ODE dataset's episodes used in the buffer (Appendix F.7 sweeps it)."""
-    datasets: tuple[str, ...] = ()
+    datasets: tuple[str, ...] = param((), unique=True)
     """Existing pia.store datasets merged into B_offline as they are (not generated), each
     "PATH" or "PATH:FRACTION" (fraction of its episodes in (0, 1], default 1; a PATH that
     contains ':' needs the fraction, since the last ':' separates it). Relative paths are
@@ -65,30 +107,23 @@ class BufferConfig:
     gets a one-hot slot."""
 
     def __post_init__(self) -> None:
-        if self.generator not in ("driver", "sac"):
-            raise ValueError(f"buffer.generator {self.generator!r}: choose 'driver' or 'sac'")
-        if self.ode_dynamics not in ("ode", "ode_simplified"):
-            raise ValueError(
-                f"buffer.ode_dynamics {self.ode_dynamics!r}: choose 'ode' or 'ode_simplified'"
-            )
-        for name in ("random_action_prob", "burst_prob", "line_start_fraction"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"buffer.{name} must be in [0, 1], got {getattr(self, name)}")
-        for name in ("sim_fraction", "ode_fraction"):
-            if not 0.0 < getattr(self, name) <= 1.0:
-                raise ValueError(f"buffer.{name} must be in (0, 1], got {getattr(self, name)}")
-        for name in ("episodes", "num_envs", "max_episode_steps", "sac_steps"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"buffer.{name} must be >= 1, got {getattr(self, name)}")
+        validate(self, "buffer")
         for entry in self.datasets:
             parse_dataset(entry)
+        if self.generator == "driver":
+            for name in ("sim_fraction", "ode_fraction"):
+                if round(getattr(self, name) * self.episodes) < 1:
+                    raise ValueError(
+                        f"{flag('buffer', name)} {getattr(self, name)!r} of "
+                        f"--buffer.episodes {self.episodes} keeps no episode: raise either"
+                    )
 
 
 def parse_dataset(entry: str) -> tuple[str, float]:
     """(path, fraction) of a `buffer.datasets` entry "PATH" or "PATH:FRACTION"; ValueError
     naming the entry and the expected form."""
     if not isinstance(entry, str) or not entry:
-        raise ValueError(f"buffer.datasets entry {entry!r}: expected 'PATH' or 'PATH:FRACTION'")
+        raise ValueError(f"--buffer.datasets entry {entry!r}: expected 'PATH' or 'PATH:FRACTION'")
     path, sep, tail = entry.rpartition(":")
     if not sep:
         return entry, 1.0
@@ -96,14 +131,14 @@ def parse_dataset(entry: str) -> tuple[str, float]:
         fraction = float(tail)
     except ValueError:
         raise ValueError(
-            f"buffer.datasets entry {entry!r}: {tail!r} after the last ':' is not a fraction; "
+            f"--buffer.datasets entry {entry!r}: {tail!r} after the last ':' is not a fraction; "
             f"write 'PATH:FRACTION' (a path containing ':' needs one, e.g. '{entry}:1')"
         ) from None
     if not path:
-        raise ValueError(f"buffer.datasets entry {entry!r}: empty path before ':{tail}'")
+        raise ValueError(f"--buffer.datasets entry {entry!r}: empty path before ':{tail}'")
     if not (math.isfinite(fraction) and 0.0 < fraction <= 1.0):
         raise ValueError(
-            f"buffer.datasets entry {entry!r}: fraction must be in (0, 1], got {tail!r} "
+            f"--buffer.datasets entry {entry!r}: fraction must be in (0, 1], got {tail!r} "
             "(drop the entry for 0)"
         )
     return path, fraction
@@ -113,80 +148,110 @@ def parse_dataset(entry: str) -> tuple[str, float]:
 class AgentConfig:
     """The TD-MPC2 agent: a preset of pia.tdmpc2 plus the paper's switches (Section 3.4)."""
 
-    preset: str = "small"
+    preset: str = param("small", choices=_agent_presets)
     """pia.tdmpc2 preset: 'tiny', 'small' (~1M parameters) or 'paper' (~5M, Table 18)."""
-    uncertainty: str = "tdmpc2"
+    uncertainty: str = param("tdmpc2", choices=_uncertainty_forms)
     """Planner regularisation: 'tdmpc2', 'fowm' or 'none' (ablation, Appendix F.4)."""
-    task_conditioning: str = "all"
+    task_conditioning: str = param("all", choices=_task_conditioning)
     """'all': one-hot track and source ids on every input; 'none' (ablation, Appendix F.4)."""
-    batch_size: int = 256
+    batch_size: int = param(256, lo=1)
     """Sequences per update (Table 18 uses 1024; smaller presets use less)."""
-    num_samples: int = 512
+    num_samples: int = param(512, lo=1)
     """MPPI population (Table 18: 512)."""
-    iterations: int = 6
+    iterations: int = param(6, lo=1)
     """MPPI iterations (Table 18: 6)."""
-    discount: float = 0.992
+    discount: float = param(0.992, lo=0, lo_open=True, hi=1, hi_open=True)
     """gamma (Table 18: 0.992 for 15k-step episodes). CPU presets with few updates use less,
     so that values propagate within their budget (about 1 / (1 - gamma) steps ahead)."""
+
+    def __post_init__(self) -> None:
+        validate(self, "agent")
+        self.tdmpc2(num_tracks=1, num_sources=2)  # the combination must be valid too
+
+    def tdmpc2(self, num_tracks: int, num_sources: int):
+        """The TDMPC2Config: the preset with every other field of this class copied onto the
+        field of the same name (a field added here reaches the agent without more code), the
+        elite and policy-trajectory counts capped by the population, and the one-hot slots.
+        ValueError naming the --agent flags when the combination is refused."""
+        from pia.tdmpc2.config import preset
+
+        base = preset(self.preset)
+        changes = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        del changes["preset"]
+        changes.setdefault("num_elites", min(base.num_elites, self.num_samples))
+        changes.setdefault("num_pi_trajs", min(base.num_pi_trajs, self.num_samples - 1))
+        try:
+            return base.replace(**changes, num_tracks=num_tracks, num_sources=num_sources)
+        except (TypeError, ValueError) as err:
+            given = ", ".join(f"{flag('agent', k)} {v!r}" for k, v in sorted(changes.items()))
+            raise ValueError(
+                f"--agent.preset {self.preset!r} with {given}: the TD-MPC2 config refuses "
+                f"this combination ({err})"
+            ) from None
 
 
 @dataclass(frozen=True)
 class PretrainConfig:
     """Stage B: offline TD-MPC2 on B_offline."""
 
-    steps: int = 2000
+    steps: int = param(2000, lo=1)
     """Gradient updates N_pre."""
-    checkpoint_every: int = 500
+    checkpoint_every: int = param(500, lo=1)
     """Updates between checkpoints (resume point)."""
-    log_every: int = 100
+    log_every: int = param(100, lo=1)
     """Updates between metric lines."""
+
+    def __post_init__(self) -> None:
+        validate(self, "pretrain")
 
 
 @dataclass(frozen=True)
 class FinetuneConfig:
     """Stage C: online finetuning on a held-out track and surface in the target simulator."""
 
-    track: str = ""
-    """Held-out track (empty: the first test track of the built-in split)."""
-    surface: str = "optimal"
+    track: str = param("")
+    """Held-out track: a built-in track name, a TUMFTM stem or a track CSV (pia.track). The
+    presets set it; a command refuses an empty or unknown one before any work."""
+    surface: str = param("optimal", choices=_surfaces)
     """'optimal', 'green' or 'dusty' (Appendix B.2)."""
-    dynamics: str = "target"
+    dynamics: str = param("target", choices=_dynamics_names)
     """Environment E of Algorithm 1: the target simulator (Assetto Corsa's role)."""
-    episodes: int = 10
+    episodes: int = param(10, lo=1)
     """Online episodes N_ep."""
-    max_episode_steps: int = 3000
+    max_episode_steps: int = param(3000, lo=1)
     """Episode cap, steps at 25 Hz (the paper: 15,000); long enough for a lap (a success)."""
-    updates_per_step: float = 1.0
-    """Updates after each episode per collected step (UTD 1, train-after-collect, Sec. 3.4)."""
-    online_fraction: float = 0.5
-    """Share of each batch from B_online (Algorithm 1 lines 21-23: 50/50)."""
-    eval_episodes: int = 1
+    updates_per_step: float = param(1.0, lo=0)
+    """Updates after each episode per collected step (UTD 1, train-after-collect, Sec. 3.4);
+    0 collects without updating (an ablation)."""
+    online_fraction: float = param(0.5, lo=0, lo_open=True, hi=1, hi_open=True)
+    """Share of each batch from B_online, in (0, 1) (Algorithm 1 lines 21-23: 50/50)."""
+    eval_episodes: int = param(1, lo=1)
     """Episodes of `cli.py eval` (planner without exploration noise)."""
-    start: str = "line"
+    start: str = param("line", choices=_start_modes)
     """Where episodes start: 'line' (at rest on the start line, every episode: the paper's
     setting), 'mixed' (half of them at a random point of the lap at speed) or 'random'.
     Rolling starts give more driving per episode (checks of the agent's driving at small
     budgets); eval and the report's baseline rows use the same start."""
 
     def __post_init__(self) -> None:
-        from pia.env.config import START_MODES
-
-        if self.start not in START_MODES:
-            raise ValueError(f"finetune.start {self.start!r}: choose one of {START_MODES}")
+        validate(self, "finetune")
 
 
 @dataclass(frozen=True)
 class RunConfig:
     """A whole PIA-MBRL experiment."""
 
-    name: str = "default"
+    name: str = param("default", nonempty=True)
     """Preset or experiment name (recorded in the run directory)."""
-    seed: int = 0
-    """Seed of every random stream (generation, sampling, agent, environment)."""
+    seed: int = param(0, lo=0, hi=MAX_SEED)
+    """Seed of every random stream (generation, sampling, agent, environment), 0..MAX_SEED."""
     buffer: BufferConfig = field(default_factory=BufferConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
     finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
+
+    def __post_init__(self) -> None:
+        validate(self, "")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -198,6 +263,8 @@ class RunConfig:
 
 
 def _from_dict(cls, blob: dict[str, Any], where: str):
+    if not isinstance(blob, dict):
+        raise ValueError(f"{where}: expected an object of {cls.__name__} fields, got {blob!r}")
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(blob) - set(fields))
     if unknown:

@@ -8,6 +8,7 @@ from pathlib import Path
 from pia.pipeline.buffer import SOURCES, track_vocab
 from pia.pipeline.config import RunConfig
 from pia.pipeline.finetune import make_env, run_episode, source_name
+from pia.pipeline.pretrain import load_agent
 from pia.pipeline.rundir import RunDir, write_json_atomic
 from pia.progress import Progress
 
@@ -21,11 +22,12 @@ def latest_checkpoint(run: RunDir) -> Path:
 
 
 def evaluate(run: RunDir, cfg: RunConfig, checkpoint: Path | None = None) -> dict:
+    """Drive `checkpoint` (default: the run's latest) on the finetuning task; a checkpoint of
+    another experiment is accepted if its track one-hot slots match this run's."""
     from pia.env.metrics import episode_metrics
-    from pia.tdmpc2 import agent
 
     path = checkpoint or latest_checkpoint(run)
-    state, tcfg = agent.load(path)
+    state, tcfg, _ = load_agent(path, run, cfg, keys=("track_vocab",))
     f = cfg.finetune
     track_id = track_vocab(cfg).index(f.track)
     env = make_env(cfg)

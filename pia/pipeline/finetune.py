@@ -12,20 +12,21 @@ updates of one that was, and never counts an episode twice.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from pathlib import Path
 
 import numpy as np
 
-from pia import checkpoint
 from pia.env.actions import ACTION_SEMANTICS
 from pia.pipeline.buffer import SOURCES, open_offline, track_vocab
 from pia.pipeline.config import RunConfig
 from pia.pipeline.pretrain import (
     ACT_DIM,
     OBS_DIM,
+    load_agent,
+    namespaced,
+    provenance,
     rng_from_state,
     rng_state,
     sequence_sampler,
@@ -137,14 +138,14 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
         raise FileNotFoundError(
             f"no pretrained checkpoint in {run.checkpoints}: run `cli.py pretrain` first"
         )
-    state, tcfg = agent.load(source)
-    meta = checkpoint.load_meta(source)
+    state, tcfg, meta = load_agent(source, run, cfg)
     episodes_done = int(meta.get("episodes_done", 0))
     rng = (
-        rng_from_state(meta["sampler_rng"])
+        rng_from_state(meta.get("sampler_rng"), f"checkpoint {source}")
         if "episodes_done" in meta
         else np.random.default_rng(cfg.seed + 2)
     )
+    record = provenance(run, cfg)
     vocab = track_vocab(cfg)
     if f.track not in vocab:
         raise ValueError(f"finetune.track {f.track!r} is not in the experiment's tracks {vocab}")
@@ -154,6 +155,7 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
     env = make_env(cfg)
     writer = _online_writer(run, cfg, env.core.dynamics.params_digest())
     online_path = run.dataset("online", f.track)
+    _check_online(online_path, episodes_done, source)
     t0 = time.perf_counter()
     try:
         with Progress(f.episodes, "finetune", initial=episodes_done) as bar:
@@ -189,18 +191,31 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
                         {
                             "stage": "finetune",
                             "episode": k,
-                            **{f"train/{a}": float(b) for a, b in info.items()},
+                            **namespaced("train", {a: float(b) for a, b in info.items()}),
                         }
                     )
-                agent.save(
-                    latest, state, tcfg, {"sampler_rng": rng_state(rng), "episodes_done": k + 1}
-                )
-                summary = json.loads(_episode_path(run, k).read_text())
+                extra = {"sampler_rng": rng_state(rng), "episodes_done": k + 1, **record}
+                agent.save(latest, state, tcfg, extra)
+                summary = run.read_json(_episode_path(run, k))
                 bar.update(1, reason=summary.get("reason", "?"), laps=summary.get("lap_count", 0))
     finally:
         writer.close()
         env.close()
     return {"episodes": f.episodes, "wall_s": time.perf_counter() - t0}
+
+
+def _check_online(path: Path, episodes_done: int, source: Path) -> None:
+    """B_online holds the episodes the checkpoint's updates include, and at most one more
+    (committed before a crash cut its updates); anything else was not written by this run."""
+    from pia.store.schema import read_manifest
+
+    committed = read_manifest(path)[1].episodes if (path / "manifest.json").exists() else 0
+    if committed not in (episodes_done, episodes_done + 1):
+        raise ValueError(
+            f"B_online {path} holds {committed} committed episodes, but checkpoint {source} "
+            f"includes the updates of {episodes_done}: the dataset was changed outside this "
+            "run; restore it, or use a new --run-dir"
+        )
 
 
 def _episode_metrics(summary: dict) -> dict:
@@ -209,5 +224,6 @@ def _episode_metrics(summary: dict) -> dict:
 
 
 def finetune_summaries(run: RunDir) -> list[dict]:
-    """The per-episode summaries of the finetuning stage, in episode order."""
-    return [json.loads(p.read_text()) for p in sorted(run.episodes.glob("finetune-*.json"))]
+    """The per-episode summaries of the finetuning stage, in episode order; ValueError naming
+    a damaged file."""
+    return [run.read_json(p) for p in sorted(run.episodes.glob("finetune-*.json"))]

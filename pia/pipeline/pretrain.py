@@ -13,9 +13,9 @@ import time
 import jax
 import numpy as np
 
-from pia.pipeline.buffer import SOURCES, open_offline, track_vocab
+from pia.pipeline.buffer import SOURCES, buffer_digest, open_offline, track_vocab
 from pia.pipeline.config import RunConfig
-from pia.pipeline.rundir import RunDir
+from pia.pipeline.rundir import RunDir, config_digest
 from pia.progress import Progress
 
 OBS_DIM, ACT_DIM = 125, 3
@@ -23,32 +23,20 @@ OBS_DIM, ACT_DIM = 125, 3
 
 def agent_config(cfg: RunConfig):
     """The TDMPC2Config of this run: preset + the paper's switches + one-hot slots."""
-    from pia.tdmpc2.config import preset
-
-    a = cfg.agent
-    base = preset(a.preset)
-    changes = dict(
-        uncertainty=a.uncertainty,
-        task_conditioning=a.task_conditioning,
-        batch_size=a.batch_size,
-        num_samples=a.num_samples,
-        iterations=a.iterations,
-        discount=a.discount,
-        num_tracks=len(track_vocab(cfg)),
-        num_sources=len(SOURCES),
-    )
-    changes["num_elites"] = min(base.num_elites, a.num_samples)
-    changes["num_pi_trajs"] = min(base.num_pi_trajs, a.num_samples - 1)
-    return base.replace(**changes)
+    return cfg.agent.tdmpc2(num_tracks=len(track_vocab(cfg)), num_sources=len(SOURCES))
 
 
 def rng_state(rng: np.random.Generator) -> dict:
     return rng.bit_generator.state
 
 
-def rng_from_state(state: dict) -> np.random.Generator:
+def rng_from_state(state: dict, where: str = "checkpoint") -> np.random.Generator:
+    """The generator saved by `rng_state`; ValueError naming `where` if it is not one."""
     rng = np.random.default_rng()
-    rng.bit_generator.state = state
+    try:
+        rng.bit_generator.state = state
+    except (KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"{where}: sampler_rng is not a saved NumPy RNG state ({err})") from None
     return rng
 
 
@@ -58,6 +46,69 @@ def sequence_sampler(datasets, cfg: RunConfig, horizon: int):
     return SequenceSampler(
         datasets, horizon, track_vocab=track_vocab(cfg), source_vocab=list(SOURCES)
     )
+
+
+def provenance(run: RunDir, cfg: RunConfig) -> dict:
+    """What a checkpoint records of its inputs: the run config's and B_offline's digests
+    and the track vocabulary (one-hot slots); `check_provenance` compares them on resume."""
+    return {
+        "config_sha256": config_digest(cfg),
+        "buffer_sha256": buffer_digest(run),
+        "track_vocab": track_vocab(cfg),
+    }
+
+
+def check_provenance(path, meta: dict, run: RunDir, cfg: RunConfig, keys: tuple) -> None:
+    """Refuse to continue from (or evaluate) a checkpoint whose recorded inputs (`keys` of
+    `provenance`) differ from this run's; keys it lacks (older checkpoints) are skipped."""
+    vocab = track_vocab(cfg)
+    slots = (
+        meta.get("config", {}).get("num_tracks") if isinstance(meta.get("config"), dict) else None
+    )
+    if slots is not None and slots != len(vocab):
+        raise ValueError(
+            f"checkpoint {path} has {slots} track slots; this run's configuration has "
+            f"{len(vocab)} tracks {vocab}: it belongs to another experiment"
+        )
+    now = {"track_vocab": vocab}
+    if "config_sha256" in keys:
+        now["config_sha256"] = config_digest(cfg)
+    if "buffer_sha256" in keys:
+        now["buffer_sha256"] = buffer_digest(run)
+    what = {
+        "config_sha256": "run configuration",
+        "buffer_sha256": "B_offline (buffer.json)",
+        "track_vocab": "track vocabulary",
+    }
+    for key, name in what.items():
+        if key in keys and key in meta and meta[key] != now[key]:
+            raise ValueError(
+                f"checkpoint {path} was made with another {name} than this run's "
+                f"({meta[key]!r} there, {now[key]!r} here): use a new --run-dir, or the "
+                "inputs it was made with"
+            )
+
+
+RESUME_KEYS = ("config_sha256", "buffer_sha256", "track_vocab")
+"""What a resumed stage compares: the checkpoint must come from this run and B_offline."""
+
+
+def load_agent(path, run: RunDir, cfg: RunConfig, keys: tuple = RESUME_KEYS):
+    """(state, TDMPC2Config, meta) of a checkpoint, checked against the run (`keys`, see
+    `check_provenance`); ValueError naming the checkpoint when a file of it is damaged."""
+    from pia import checkpoint
+    from pia.tdmpc2 import agent
+
+    try:
+        meta = checkpoint.load_meta(path)
+        state, tcfg = agent.load(path)
+    except (KeyError, TypeError, ValueError) as err:
+        msg = f"{type(err).__name__}: {err}" if isinstance(err, KeyError) else str(err)
+        if str(path) not in msg:
+            msg = f"checkpoint {path}: {msg}"
+        raise ValueError(f"{msg} (damaged or not a pia.tdmpc2 checkpoint?)") from None
+    check_provenance(path, meta, run, cfg, keys)
+    return state, tcfg, meta
 
 
 def pretrain(run: RunDir, cfg: RunConfig) -> dict:
@@ -70,11 +121,10 @@ def pretrain(run: RunDir, cfg: RunConfig) -> dict:
     final = run.checkpoints / "pretrained"
     if (final.with_suffix(".json")).exists():
         return {"resumed": "done", "steps": cfg.pretrain.steps}
+    record = provenance(run, cfg)
     if latest.with_suffix(".json").exists():
-        state, _ = agent.load(latest)
-        from pia import checkpoint
-
-        rng = rng_from_state(checkpoint.load_meta(latest)["sampler_rng"])
+        state, _, meta = load_agent(latest, run, cfg)
+        rng = rng_from_state(meta.get("sampler_rng"), f"checkpoint {latest}")
     else:
         state = agent.init(jax.random.PRNGKey(cfg.seed), tcfg, OBS_DIM, ACT_DIM)
         rng = np.random.default_rng(cfg.seed + 1)
@@ -87,15 +137,17 @@ def pretrain(run: RunDir, cfg: RunConfig) -> dict:
             state, info = agent.update(state, tcfg, batch)
             if step % p.log_every == 0 or step == p.steps:
                 info = {k: float(v) for k, v in info.items()}
-                run.log({"stage": "pretrain", "step": step, **_ns("train", info)})
+                run.log({"stage": "pretrain", "step": step, **namespaced("train", info)})
                 shown = {k.split("/")[-1]: info[k] for k in ("train/wm_loss", "train/pi_q_mean")
                          if k in info}  # fmt: skip
                 bar.update(step - bar.count, **shown)
             if step % p.checkpoint_every == 0 or step == p.steps:
-                agent.save(latest, state, tcfg, {"sampler_rng": rng_state(rng)})
-    agent.save(final, state, tcfg, {"sampler_rng": rng_state(rng), "stage": "pretrained"})
+                agent.save(latest, state, tcfg, {"sampler_rng": rng_state(rng), **record})
+    extra = {"sampler_rng": rng_state(rng), "stage": "pretrained", **record}
+    agent.save(final, state, tcfg, extra)
     return {"steps": p.steps, "wall_s": time.perf_counter() - t0}
 
 
-def _ns(prefix: str, info: dict) -> dict:
+def namespaced(prefix: str, info: dict) -> dict:
+    """Metric keys under `prefix/` (STYLE.md #12); keys that carry a namespace keep it."""
     return {k if "/" in k else f"{prefix}/{k}": v for k, v in info.items()}

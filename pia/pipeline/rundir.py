@@ -15,12 +15,22 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from pia.pipeline.config import RunConfig
+from pia.pipeline.fingerprint import digest
+
+_STAGE_FILES = ("buffer.json", "metrics.jsonl", "eval.json", "baselines.json")
+_STAGE_DIRS = ("datasets", "checkpoints", "episodes", "report")
+
+
+def config_digest(cfg: RunConfig) -> str:
+    """sha256 of the config as config.json records it; stage outputs carry it."""
+    return digest(json.loads(json.dumps(cfg.to_dict())))
 
 
 def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:
@@ -79,27 +89,110 @@ class RunDir:
         return self.datasets / f"{source}-{track}"
 
     def prepare(self, cfg: RunConfig) -> None:
-        """Create the directory and record `cfg`; refuse to resume a run made with another
-        config (the message lists the differing keys and the fix)."""
-        self.root.mkdir(parents=True, exist_ok=True)
-        if self.config_path.exists():
-            old = json.loads(self.config_path.read_text())
-            changes = _diff(old, json.loads(json.dumps(cfg.to_dict())))
-            if changes:
+        """`check(cfg)`, then create the directory and record `cfg` in config.json."""
+        self.check(cfg)
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise ValueError(f"--run-dir {self.root}: cannot create it ({err})") from None
+        self.check_writable()
+        if not self.config_path.exists():
+            write_json_atomic(self.config_path, cfg.to_dict())
+
+    def check(self, cfg: RunConfig) -> None:
+        """Refuse, before any work and without writing, a run directory that `cfg` cannot
+        resume: a file in its place, a config.json that is unreadable or differs from `cfg`
+        (the message lists the differing keys), stage outputs without a config.json, or a
+        stage output recorded under another configuration."""
+        if self.root.exists() and not self.root.is_dir():
+            raise ValueError(f"--run-dir {self.root} is a file, not a directory: choose another")
+        if not self.root.exists():
+            return
+        if not self.config_path.exists():
+            outputs = self.stage_outputs()
+            if outputs:
                 raise ValueError(
-                    f"{self.root} holds a run with another configuration ("
-                    + "; ".join(changes[:8])
-                    + "). Use a new --run-dir, or the same options to resume."
+                    f"{self.root} holds stage outputs ({', '.join(outputs)}) but no "
+                    "config.json, so nothing says which configuration made them: restore "
+                    "config.json, or use a new --run-dir"
                 )
             return
-        write_json_atomic(self.config_path, cfg.to_dict())
+        old = self.read_json(self.config_path)
+        changes = _diff(old, json.loads(json.dumps(cfg.to_dict())))
+        if changes:
+            raise ValueError(
+                f"{self.root} holds a run with another configuration ("
+                + "; ".join(changes[:8])
+                + "). Use a new --run-dir, or the same options to resume."
+            )
+        want = config_digest(cfg)
+        for path in (self.buffer_path, *sorted(self.checkpoints.glob("*.json"))):
+            recorded = self.read_json(path).get("config_sha256") if path.exists() else None
+            if recorded is not None and recorded != want:
+                raise ValueError(
+                    f"{path} was written under another configuration than {self.config_path} "
+                    "(was config.json edited or replaced?): restore it, or use a new --run-dir"
+                )
+
+    def stage_outputs(self) -> list[str]:
+        """Names of what the stages wrote here (config.json aside), for messages."""
+        found = [n for n in _STAGE_FILES if (self.root / n).exists()]
+        for name in _STAGE_DIRS:
+            folder = self.root / name
+            if folder.is_dir() and any(folder.iterdir()):
+                found.append(f"{name}/")
+        return found
+
+    def check_writable(self) -> None:
+        """Probe that every folder a stage writes to here takes a new file, and that
+        metrics.jsonl takes appends: a read-only run directory is reported before the work
+        (not after a whole evaluation)."""
+        folders = [self.root] + [self.root / n for n in _STAGE_DIRS if (self.root / n).is_dir()]
+        if self.datasets.is_dir():
+            folders += sorted(p for p in self.datasets.iterdir() if p.is_dir())
+        for folder in folders:
+            try:
+                fd, tmp = tempfile.mkstemp(dir=folder, prefix=".write-probe-")
+                os.close(fd)
+                os.unlink(tmp)
+            except OSError as err:
+                raise ValueError(
+                    f"{folder} is not writable ({err.strerror or err}): the run directory "
+                    "must be writable to resume or evaluate; fix its permissions or use "
+                    "another --run-dir"
+                ) from None
+        if self.metrics_path.exists():
+            try:
+                open(self.metrics_path, "a").close()
+            except OSError as err:
+                raise ValueError(
+                    f"{self.metrics_path} is not writable ({err.strerror or err}): fix its "
+                    "permissions or use another --run-dir"
+                ) from None
+
+    @staticmethod
+    def read_json(path: Path) -> dict[str, Any]:
+        """A JSON object from `path`; ValueError naming the file when it is not one."""
+        try:
+            blob = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise ValueError(f"{path}: not valid JSON ({err}); the file is damaged") from None
+        if not isinstance(blob, dict):
+            raise ValueError(f"{path}: expected a JSON object, found {type(blob).__name__}")
+        return blob
 
     def load_config(self) -> RunConfig:
         if not self.config_path.exists():
             raise FileNotFoundError(
                 f"{self.config_path} not found: run `cli.py build-buffer` (or `run`) first"
             )
-        return RunConfig.from_dict(json.loads(self.config_path.read_text()))
+        try:
+            return RunConfig.from_dict(self.read_json(self.config_path))
+        except (TypeError, ValueError) as err:
+            msg = str(err)
+            raise ValueError(
+                msg if str(self.config_path) in msg else f"{self.config_path}: {msg}"
+            ) from None
 
     def log(self, record: dict[str, Any]) -> None:
         """Append one metric line (namespaced keys), flushed at once."""
