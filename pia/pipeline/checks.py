@@ -56,6 +56,8 @@ class Rule:
 
 
 def _fmt(bound: float | None) -> str:
+    if bound is None:
+        return ""
     return f"{bound:_}" if isinstance(bound, int) else f"{bound:g}"
 
 
@@ -107,7 +109,7 @@ def validate(obj: Any, section: str) -> None:
                     raise ValueError(f"{where}: expected a {factory.__name__}, got {value!r}")
                 continue
             raise TypeError(f"{type(obj).__name__}.{f.name} has no validation rule (use param)")
-        kind = str(f.type)
+        kind = f.type.__name__ if isinstance(f.type, type) else str(f.type)
         if kind.startswith("tuple[str"):
             if not isinstance(value, tuple):
                 raise ValueError(f"{where} {value!r}: must be a list of strings")

@@ -1,0 +1,165 @@
+"""Issue 13: every configuration field is validated when the configuration is built, so a bad
+flag stops the command before any work and before config.json is written, naming the flag."""
+
+import dataclasses
+from dataclasses import dataclass
+
+import pytest
+
+import cli
+from pia.pipeline.checks import param, validate
+from pia.pipeline.config import AgentConfig, BufferConfig, RunConfig
+
+BAD = [
+    ("--name", [""], "empty"),
+    ("--seed", ["-1"], "[0, 1_000_000]"),
+    ("--seed", ["1000001"], "[0, 1_000_000]"),
+    ("--buffer.sim_tracks", ["nowhere"], "not a loadable track"),
+    ("--buffer.ode_tracks", ["redwood", "redwood"], "repeats"),
+    ("--buffer.ode_dynamics", ["warp"], "choose one of"),
+    ("--buffer.generator", ["ppo"], "choose one of"),
+    ("--buffer.episodes", ["0"], ">= 1"),
+    ("--buffer.num_envs", ["0"], ">= 1"),
+    ("--buffer.max_episode_steps", ["-3"], ">= 1"),
+    ("--buffer.driver_noise", ["-0.1"], ">= 0"),
+    ("--buffer.random_action_prob", ["1.5"], "in [0, 1]"),
+    ("--buffer.burst_prob", ["-0.01"], "in [0, 1]"),
+    ("--buffer.burst_steps", ["0"], ">= 1"),
+    ("--buffer.line_start_fraction", ["2"], "in [0, 1]"),
+    ("--buffer.sac_steps", ["0"], ">= 1"),
+    ("--buffer.sim_fraction", ["0"], "in (0, 1]"),
+    ("--buffer.ode_fraction", ["1.01"], "in (0, 1]"),
+    ("--buffer.ode_fraction", ["0.1"], "keeps no episode"),  # 0.1 of 2 episodes
+    ("--buffer.datasets", ["data:2"], "fraction must be in (0, 1]"),
+    ("--buffer.datasets", ["data:half"], "not a fraction"),
+    ("--agent.preset", ["huge"], "choose one of ['paper', 'small', 'tiny']"),
+    ("--agent.uncertainty", ["bayes"], "choose one of"),
+    ("--agent.task_conditioning", ["some"], "choose one of"),
+    ("--agent.batch_size", ["0"], ">= 1"),
+    ("--agent.num_samples", ["0"], ">= 1"),
+    ("--agent.iterations", ["0"], ">= 1"),
+    ("--agent.discount", ["1"], "in (0, 1)"),
+    ("--pretrain.steps", ["-5"], ">= 1"),
+    ("--pretrain.steps", ["0"], ">= 1"),
+    ("--pretrain.checkpoint_every", ["0"], ">= 1"),
+    ("--pretrain.log_every", ["0"], ">= 1"),
+    ("--finetune.track", ["nowhere"], "not a loadable track"),
+    ("--finetune.track", [""], "empty"),
+    ("--finetune.surface", ["ice"], "choose one of ['dusty', 'green', 'optimal']"),
+    ("--finetune.dynamics", ["warp"], "choose one of ['ode', 'ode_simplified', 'target']"),
+    ("--finetune.episodes", ["0"], ">= 1"),
+    ("--finetune.max_episode_steps", ["0"], ">= 1"),
+    ("--finetune.updates_per_step", ["-1"], ">= 0"),
+    ("--finetune.updates_per_step", ["nan"], ">= 0"),
+    ("--finetune.online_fraction", ["2"], "2.0: must be a finite number in (0, 1)"),
+    ("--finetune.online_fraction", ["1"], "in (0, 1)"),
+    ("--finetune.eval_episodes", ["0"], ">= 1"),
+    ("--finetune.start", ["pits"], "choose one of"),
+]
+
+
+def config_flags(cls=RunConfig, prefix="") -> set[str]:
+    out = set()
+    for f in dataclasses.fields(cls):
+        if dataclasses.is_dataclass(f.default_factory):
+            out |= config_flags(f.default_factory, f"{prefix}{f.name}.")
+        else:
+            out.add(f"--{prefix}{f.name}")
+    return out
+
+
+def test_every_field_of_the_run_config_has_a_bad_value_case():
+    """A field added to any section (agent included) fails here until it is covered."""
+    missing = config_flags() - {flag for flag, _, _ in BAD}
+    assert not missing, f"add bad-value cases for {sorted(missing)}"
+
+
+@pytest.mark.parametrize("flag, values, message", BAD, ids=[f"{f}={v}" for f, v, _ in BAD])
+@pytest.mark.parametrize("command", ["build-buffer", "run"])
+def test_bad_flag_stops_before_any_work_naming_the_flag(tmp_path, capsys, command, flag, values,
+                                                        message):  # fmt: skip
+    run_dir = tmp_path / "r"
+    assert cli.main([command, "--preset", "smoke", "--run-dir", str(run_dir), flag, *values]) == 2
+    err = capsys.readouterr().err
+    assert flag in err and message in err, err
+    assert not run_dir.exists()  # no config.json froze the bad value: the corrected rerun works
+
+
+def test_the_value_reported_is_the_value_given(capsys):
+    code = cli.main(["build-buffer", "--preset", "smoke", "--finetune.online_fraction", "2"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--finetune.online_fraction 2.0" in err and "-1.0" not in err
+
+
+def test_config_json_with_wrong_types_is_refused_naming_the_field():
+    blob = RunConfig().to_dict()
+    blob["pretrain"]["steps"] = "many"
+    with pytest.raises(ValueError, match="--pretrain.steps 'many': must be an integer"):
+        RunConfig.from_dict(blob)
+    blob = RunConfig().to_dict()
+    blob["buffer"]["sim_tracks"] = "oval"
+    with pytest.raises(ValueError, match="--buffer.sim_tracks 'oval': must be a list"):
+        RunConfig.from_dict(blob)
+    blob = RunConfig().to_dict()
+    blob["agent"] = [1, 2]
+    with pytest.raises(ValueError, match="config.agent: expected an object"):
+        RunConfig.from_dict(blob)
+    with pytest.raises(ValueError, match="--seed True: must be an integer"):
+        RunConfig(seed=True)
+
+
+def test_a_field_without_a_rule_is_a_programming_error():
+    @dataclass(frozen=True)
+    class Section:
+        checked: int = param(1, lo=1)
+        unchecked: int = 2
+
+    with pytest.raises(TypeError, match="Section.unchecked has no validation rule"):
+        validate(Section(), "section")
+    with pytest.raises(ValueError, match="--section.checked 0: must be an integer >= 1"):
+        validate(Section(checked=0), "section")
+
+
+def test_every_agent_field_reaches_the_tdmpc2_config():
+    """AgentConfig fields are copied by name onto TDMPC2Config: a new one needs no more code."""
+    agent = AgentConfig(preset="tiny", batch_size=7, num_samples=40, iterations=3,
+                        discount=0.9, uncertainty="fowm", task_conditioning="none")  # fmt: skip
+    tcfg = agent.tdmpc2(num_tracks=4, num_sources=2)
+    for f in dataclasses.fields(AgentConfig):
+        if f.name != "preset":
+            assert getattr(tcfg, f.name) == getattr(agent, f.name), f.name
+    assert (tcfg.num_tracks, tcfg.enc_dim) == (4, 16)  # the tiny preset's width
+    assert tcfg.num_elites <= 40 and tcfg.num_pi_trajs < 40
+
+
+def test_a_refused_agent_combination_names_the_agent_flags(monkeypatch):
+    from pia.tdmpc2.config import TDMPC2Config
+
+    real = TDMPC2Config.__post_init__
+
+    def stricter(self):  # stands for a cross-field rule of a later TD-MPC2 field
+        real(self)
+        if self.iterations == 3 and self.num_samples == 40:
+            raise ValueError("iterations=3 needs num_samples != 40")
+
+    monkeypatch.setattr(TDMPC2Config, "__post_init__", stricter)
+    expected = "--agent.preset 'tiny' with .*--agent.iterations 3.*refuses.*num_samples != 40"
+    with pytest.raises(ValueError, match=expected):
+        AgentConfig(preset="tiny", num_samples=40, iterations=3)
+
+
+def test_generated_fraction_that_keeps_no_episode_is_refused():
+    with pytest.raises(ValueError, match="--buffer.sim_fraction 0.2 of --buffer.episodes 2"):
+        BufferConfig(sim_fraction=0.2, episodes=2)
+    BufferConfig(sim_fraction=0.2, episodes=2, generator="sac")  # SAC: episodes not known yet
+
+
+def test_unknown_preset_and_a_run_dir_that_is_a_file_are_named(tmp_path, capsys):
+    assert cli.main(["build-buffer", "--preset", "huge"]) == 2
+    assert "--preset 'huge': choose one of" in capsys.readouterr().err
+    file = tmp_path / "run"
+    file.write_text("not a directory")
+    for command in ("build-buffer", "eval", "report"):
+        assert cli.main([command, "--preset", "smoke", "--run-dir", str(file)]) == 2
+        assert f"--run-dir {file} is a file" in capsys.readouterr().err
+    assert file.read_text() == "not a directory"
