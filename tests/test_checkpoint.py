@@ -22,3 +22,36 @@ def test_shape_mismatch_names_the_array(tmp_path):
     checkpoint.save(tmp_path / "c", {"w": jnp.zeros((2, 3))}, {})
     with pytest.raises(ValueError, match="'w'|w"):
         checkpoint.load(tmp_path / "c", {"w": jnp.zeros((3, 3))})
+
+
+def _saved(tmp_path):
+    tree = {"w": jnp.arange(4096.0).reshape(64, 64), "b": jnp.ones(3)}
+    checkpoint.save(tmp_path / "c", tree, {"step": 3})
+    return tmp_path / "c", tree
+
+
+def _flip_middle(raw: bytes) -> bytes:
+    out = bytearray(raw)
+    out[len(out) // 2] ^= 0xFF  # inside the 32 KiB of 'w'
+    return bytes(out)
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [lambda raw: b"", lambda raw: raw[: len(raw) // 2], lambda raw: raw[:-30], _flip_middle],
+    ids=["empty", "truncated", "central-directory-cut", "bit-flip"],
+)
+def test_damaged_arrays_are_refused_naming_the_file(tmp_path, damage):
+    path, tree = _saved(tmp_path)
+    npz = path.with_suffix(".npz")
+    npz.write_bytes(damage(npz.read_bytes()))
+    with pytest.raises(ValueError, match=f"{npz}: checkpoint arrays are unreadable"):
+        checkpoint.load(path, tree)
+
+
+@pytest.mark.parametrize("text", ["", '{"step": 3', "\x00\x01binary", "[1, 2]"])
+def test_damaged_metadata_is_refused_naming_the_file(tmp_path, text):
+    path, _ = _saved(tmp_path)
+    path.with_suffix(".json").write_text(text)
+    with pytest.raises(ValueError, match=f"{path.with_suffix('.json')}: checkpoint metadata"):
+        checkpoint.load_meta(path)

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 import pytest
 
 import cli
-from pia.pipeline.checks import param, validate
 from pia.pipeline.config import AgentConfig, BufferConfig, RunConfig
 
 BAD = [
@@ -109,6 +108,8 @@ def test_config_json_with_wrong_types_is_refused_naming_the_field():
 
 
 def test_a_field_without_a_rule_is_a_programming_error():
+    from pia.pipeline.checks import param, validate
+
     @dataclass(frozen=True)
     class Section:
         checked: int = param(1, lo=1)
