@@ -92,6 +92,14 @@ def test_smoke_pipeline_end_to_end_and_resume(tmp_path, monkeypatch):
         assert math.isfinite(m[key]), key
     for line in _lines(run_dir, "pretrain"):
         assert all(math.isfinite(v) for k, v in line.items() if k.startswith("train/"))
+    # one namespace per metric key (finetuning logged train/train/... before issue 13)
+    for stage in ("pretrain", "finetune"):
+        keys = {k for line in _lines(run_dir, stage) for k in line}
+        assert "train/wm_loss" in keys and not any(k.count("/") > 1 for k in keys), keys
+    # each checkpoint records what it was made from (checked when a stage resumes)
+    for name in ("pretrained", "finetune-latest"):
+        meta = json.loads((run_dir / "checkpoints" / f"{name}.json").read_text())
+        assert {"config_sha256", "buffer_sha256", "track_vocab"} <= set(meta), name
     table = (run_dir / "report" / "appendix_e.md").read_text()
     assert "Best Lap (s)" in table and "Miles per Failure" in table
     # the baseline rows drive the agent's episodes' starts (seeds), one episode each

@@ -4,8 +4,10 @@ same command resumes instead of starting over.
     RUN/config.json            resolved RunConfig (a rerun with another config is refused)
     RUN/datasets/<source>-<track>/   generated datasets (pia.store format)
     RUN/datasets/online-<track>/     B_online, written during finetuning
-    RUN/buffer.json            the datasets of B_offline with their fractions
-    RUN/checkpoints/           pretrain-latest, pretrained, finetune-latest (pia.checkpoint)
+    RUN/buffer.json            the datasets of B_offline with their fractions, committed counts
+                               and content fingerprints (pia.pipeline.fingerprint)
+    RUN/checkpoints/           pretrain-latest, pretrained, finetune-latest (pia.checkpoint),
+                               each recording the config and buffer digests it was made from
     RUN/episodes/finetune-0007.json  one summary per online episode (crash-consistent)
     RUN/metrics.jsonl          namespaced metric lines (train/..., episode/...)
     RUN/report/                Appendix E table (.md, .csv) and plots
