@@ -252,6 +252,15 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         validate(self, "")
+        horizon = self.agent.tdmpc2(num_tracks=1, num_sources=2).horizon
+        for section in ("buffer", "finetune"):
+            steps = getattr(self, section).max_episode_steps
+            if steps < horizon:
+                raise ValueError(
+                    f"{flag(section, 'max_episode_steps')} {steps} is shorter than the planning "
+                    f"horizon {horizon} of --agent.preset {self.agent.preset!r}: no training "
+                    "sequence would fit in an episode"
+                )
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
