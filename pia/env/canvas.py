@@ -37,7 +37,8 @@ def winding(edges_uv: np.ndarray, height: int, width: int) -> np.ndarray:
     """(height, width) int8 winding number of each pixel centre for edges (E, 2, 2) in pixels.
 
     A crossing counts on rows whose centre v lies in [min(v0, v1), max(v0, v1)) (half-open,
-    so a vertex shared by two edges is counted once); horizontal edges never count.
+    so a vertex shared by two edges is counted once); horizontal edges never count. An edge
+    going down the image (v increasing) counts +1, so a ring anticlockwise on screen is -1.
     """
     p, q = edges_uv[:, 0], edges_uv[:, 1]  # (E, 2) each
     v_lo, v_hi = np.minimum(p[:, 1], q[:, 1]), np.maximum(p[:, 1], q[:, 1])
