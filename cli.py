@@ -1,24 +1,12 @@
 #!/usr/bin/env python3
-"""pia: one script for the whole PIA-MBRL pipeline. `python cli.py --help` lists the commands."""
+"""pia: one script for the whole PIA-MBRL pipeline. `python cli.py --help` lists the commands;
+installed, the same commands run as `pia` (pia.commands.main)."""
 
-import argparse
 import sys
 
-from pia.commands import register_all
+from pia.commands import main
 
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="cli.py", description=__doc__)
-    subparsers = parser.add_subparsers(dest="command", required=True)
-    register_all(subparsers)
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError) as err:
-        # Bad configuration or missing inputs: one clear line, no traceback.
-        print(f"cli.py {args.command}: error: {err}", file=sys.stderr)
-        return 2
-
+__all__ = ["main"]
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -1,11 +1,38 @@
-"""Sub-commands of `cli.py`: each module defines `register(subparsers)`, which adds its
-parser and sets `func` to the callable that runs it. Discovered in name order."""
+"""Sub-commands of `cli.py` and of the installed `pia` command: each module defines
+`register(subparsers)`, which adds its parser and sets `func` to the callable that runs it.
+Discovered in name order. `main` is the one entry point of both."""
 
+import argparse
 import importlib
 import pkgutil
+import sys
+
+DESCRIPTION = (
+    "pia: one command for the whole PIA-MBRL pipeline (`python cli.py` in a checkout, `pia` "
+    "once installed). `--help` after a sub-command lists its flags."
+)
 
 
 def register_all(subparsers) -> None:
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
         module = importlib.import_module(f"{__name__}.{info.name}")
         module.register(subparsers)
+
+
+def main(argv: list[str] | None = None, prog: str = "cli.py") -> int:
+    """Parse `argv` (default sys.argv[1:]) and run the sub-command; returns the exit code."""
+    parser = argparse.ArgumentParser(prog=prog, description=DESCRIPTION)
+    subparsers = parser.add_subparsers(dest="command", required=True)
+    register_all(subparsers)
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError) as err:
+        # Bad configuration or missing inputs: one clear line, no traceback.
+        print(f"{prog} {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+def console_main() -> int:
+    """The `pia` console script ([project.scripts] in pyproject.toml)."""
+    return main(prog="pia")

@@ -1,10 +1,12 @@
 """`cli.py data info PATH...`: summary of datasets (episodes, steps, tracks, sources, return
 and length statistics). A PATH that is not a dataset but holds datasets one level down is
-expanded to them."""
+expanded to them. `data export PATH --format minari` and `data import SOURCE OUT` convert to
+and from Minari (pia.interop.minari; the `minari` extra)."""
 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -94,8 +96,40 @@ def run_info(args) -> int:
     return 0
 
 
+def _no_minari(command: str, err: ImportError) -> int:
+    print(f"data {command}: error: {err}", file=sys.stderr)
+    return 2
+
+
+def run_export(args) -> int:
+    from pia.interop.minari import export_minari
+
+    try:
+        out = export_minari(
+            args.path, args.name, args.minari_root, with_env=not args.no_env, author=args.author
+        )
+    except ImportError as err:
+        return _no_minari("export", err)
+    print(f"wrote Minari dataset {out}")
+    return 0
+
+
+def run_import(args) -> int:
+    from pia.interop.minari import import_minari
+
+    try:
+        out = import_minari(args.source, args.out, args.minari_root)
+    except ImportError as err:
+        return _no_minari("import", err)
+    s = summarize(out)
+    print(f"wrote {out}: {s['episodes']} episodes, {s['transitions']} steps")
+    return 0
+
+
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("data", help="inspect datasets of the transition store")
+    parser = subparsers.add_parser(
+        "data", help="inspect datasets of the transition store; export/import Minari"
+    )
     sub = parser.add_subparsers(dest="data_command", required=True)
     info = sub.add_parser("info", help="summary: episodes, steps, tracks, sources, returns")
     info.add_argument(
@@ -106,3 +140,25 @@ def register(subparsers) -> None:
     )
     info.add_argument("--json", action="store_true", help="print the summaries as JSON")
     info.set_defaults(func=run_info)
+    root_help = "Minari's datasets folder (default: $MINARI_DATASETS_PATH, else ~/.minari/datasets)"
+    export = sub.add_parser("export", help="write a dataset in another format (Minari)")
+    export.add_argument("path", metavar="PATH", help="store dataset directory")
+    export.add_argument("--format", choices=["minari"], required=True, help="output format")
+    export.add_argument("--name", help="Minari dataset id (default pia/<track>-<source>-v0)")
+    export.add_argument("--minari-root", help=root_help)
+    export.add_argument("--author", help="author recorded in the Minari metadata")
+    export.add_argument(
+        "--no-env",
+        action="store_true",
+        help="store the spaces without the pia/Racing-v0 env spec (a track load_track cannot "
+        "rebuild); recover_environment() is then unavailable",
+    )
+    export.set_defaults(func=run_export)
+    imp = sub.add_parser(
+        "import",
+        help="read a Minari dataset into the store (the checks of --buffer.datasets)",
+    )
+    imp.add_argument("source", metavar="SOURCE", help="Minari dataset directory or local id")
+    imp.add_argument("out", metavar="OUT", help="new store dataset directory")
+    imp.add_argument("--minari-root", help=root_help)
+    imp.set_defaults(func=run_import)

@@ -1,0 +1,1 @@
+"""Exchange with other dataset formats (optional extras): `pia.interop.minari`."""
