@@ -44,9 +44,11 @@ def test_installed_entry_point_matches_pyproject():
         dist = metadata.distribution("pia")
     except metadata.PackageNotFoundError:
         pytest.skip("pia is not installed (run from a checkout with PYTHONPATH)")
+    # An editable install leaves pia.egg-info in the checkout, or records it in direct_url.json.
     url = json.loads(dist.read_text("direct_url.json") or "{}").get("url", "")
-    if url.rstrip("/") != ROOT.as_uri():
-        pytest.skip(f"the installed pia is not this checkout's ({url or 'no direct_url.json'})")
+    here = Path(dist.locate_file("")).resolve()
+    if url.rstrip("/") != ROOT.as_uri() and here != ROOT:
+        pytest.skip(f"the installed pia is not this checkout's ({url or here})")
     found = [ep for ep in dist.entry_points if ep.group == "console_scripts" and ep.name == SCRIPT]
     assert found, "pia is installed from this checkout without its console script: reinstall"
     assert found[0].value == declared_entry_point().value
