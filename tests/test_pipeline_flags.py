@@ -39,6 +39,10 @@ BAD = [
     ("--agent.num_samples", ["0"], ">= 1"),
     ("--agent.iterations", ["0"], ">= 1"),
     ("--agent.discount", ["1"], "in (0, 1)"),
+    ("--agent.num_elites", ["-1"], ">= 0"),
+    ("--agent.num_pi_trajs", ["-2"], ">= -1"),
+    ("--agent.episodic", ["maybe"], "must be true or false"),
+    ("--agent.entropy_form", ["bell"], "choose one of"),
     ("--pretrain.steps", ["-5"], ">= 1"),
     ("--pretrain.steps", ["0"], ">= 1"),
     ("--pretrain.checkpoint_every", ["0"], ">= 1"),
@@ -128,11 +132,26 @@ def test_every_agent_field_reaches_the_tdmpc2_config():
     agent = AgentConfig(preset="tiny", batch_size=7, num_samples=40, iterations=3,
                         discount=0.9, uncertainty="fowm", task_conditioning="none")  # fmt: skip
     tcfg = agent.tdmpc2(num_tracks=4, num_sources=2)
+    derived = {"num_elites", "num_pi_trajs"}  # their defaults mean "Table 18's proportion"
     for f in dataclasses.fields(AgentConfig):
-        if f.name != "preset":
+        if f.name not in derived | {"preset"}:
             assert getattr(tcfg, f.name) == getattr(agent, f.name), f.name
     assert (tcfg.num_tracks, tcfg.enc_dim) == (4, 16)  # the tiny preset's width
-    assert tcfg.num_elites <= 40 and tcfg.num_pi_trajs < 40
+    # Table 18's proportions of the population (64 and 24 of 512), not the preset's counts
+    assert (tcfg.num_elites, tcfg.num_pi_trajs) == (5, 2)
+    given = dataclasses.replace(agent, num_elites=7, num_pi_trajs=0).tdmpc2(4, 2)
+    assert (given.num_elites, given.num_pi_trajs) == (7, 0)  # an explicit value wins
+    paper = AgentConfig(preset="paper").tdmpc2(4, 2)
+    assert (paper.num_elites, paper.num_pi_trajs) == (64, 24)
+
+
+def test_bool_flags_parse_strictly():
+    from pia.pipeline.flags import parse_bool
+
+    assert [parse_bool(t) for t in ("true", "False", "1", "off")] == [True, False, True, False]
+    assert parse_bool("yes please") == "yes please"  # refused by validation, naming the flag
+    with pytest.raises(ValueError, match="--agent.episodic 'yes please': must be true or false"):
+        AgentConfig(episodic="yes please")
 
 
 def test_a_refused_agent_combination_names_the_agent_flags(monkeypatch):

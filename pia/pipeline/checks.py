@@ -1,7 +1,7 @@
 """Validation of the frozen config dataclasses, driven by field metadata.
 
 Each field states its rule where it is defined, `episodes: int = param(4, lo=1)`, and
-`validate(obj, section)` checks every field against its annotation (int, float, str,
+`validate(obj, section)` checks every field against its annotation (int, float, str, bool,
 tuple[str, ...]) and its rule when the object is built. A bad value raises ValueError naming
 the flag and the value given (`--buffer.episodes -5: must be an integer >= 1`), so a command
 stops before any work and before its run directory records the config. A new field only
@@ -118,6 +118,9 @@ def validate(obj: Any, section: str) -> None:
             if rule.unique and len(set(value)) != len(value):
                 repeated = sorted({v for v in value if value.count(v) > 1})
                 raise ValueError(f"{where} repeats {repeated}: list each once")
+        elif kind == "bool":
+            if not isinstance(value, bool):
+                raise ValueError(f"{where} {value!r}: must be true or false")
         elif kind in ("int", "float", "str"):
             _check_scalar(where, kind, value, rule)
         else:

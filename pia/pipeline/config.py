@@ -33,6 +33,12 @@ def _uncertainty_forms() -> tuple[str, ...]:
     return UNCERTAINTY_FORMS
 
 
+def _entropy_forms() -> tuple[str, ...]:
+    from pia.tdmpc2.config import ENTROPY_FORMS
+
+    return ENTROPY_FORMS
+
+
 def _task_conditioning() -> tuple[str, ...]:
     from pia.tdmpc2.config import TASK_CONDITIONING
 
@@ -163,6 +169,17 @@ class AgentConfig:
     discount: float = param(0.992, lo=0, lo_open=True, hi=1, hi_open=True)
     """gamma (Table 18: 0.992 for 15k-step episodes). CPU presets with few updates use less,
     so that values propagate within their budget (about 1 / (1 - gamma) steps ahead)."""
+    num_elites: int = param(0, lo=0)
+    """MPPI elites; 0: Table 18's proportion of the population, num_samples * 64 / 512."""
+    num_pi_trajs: int = param(-1, lo=-1)
+    """Policy-prior trajectories in the population; -1: Table 18's proportion,
+    num_samples * 24 / 512 (0 is allowed: no prior trajectories)."""
+    episodic: bool = param(True)
+    """Termination head (official TD-MPC2's episodic mode): predicts crashes and low-speed
+    stops, so the planner sees a predicted termination; false is the ablation."""
+    entropy_form: str = param("squashed", choices=_entropy_forms)
+    """Policy entropy: 'squashed' (tanh-corrected, tdmpc2-jax, the paper's base) or
+    'gaussian' (current official TD-MPC2; its prior saturates, reference/tdmpc2.md)."""
 
     def __post_init__(self) -> None:
         validate(self, "agent")
@@ -171,15 +188,19 @@ class AgentConfig:
     def tdmpc2(self, num_tracks: int, num_sources: int):
         """The TDMPC2Config: the preset with every other field of this class copied onto the
         field of the same name (a field added here reaches the agent without more code), the
-        elite and policy-trajectory counts capped by the population, and the one-hot slots.
+        elite and policy-trajectory counts in Table 18's proportions of the population unless
+        given, and the one-hot slots.
         ValueError naming the --agent flags when the combination is refused."""
         from pia.tdmpc2.config import preset
 
         base = preset(self.preset)
         changes = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         del changes["preset"]
-        changes.setdefault("num_elites", min(base.num_elites, self.num_samples))
-        changes.setdefault("num_pi_trajs", min(base.num_pi_trajs, self.num_samples - 1))
+        n = self.num_samples
+        if self.num_elites == 0:  # the preset's own counts never leak into another population
+            changes["num_elites"] = max(1, round(n * 64 / 512))
+        if self.num_pi_trajs < 0:
+            changes["num_pi_trajs"] = min(round(n * 24 / 512), n - 1)
         try:
             return base.replace(**changes, num_tracks=num_tracks, num_sources=num_sources)
         except (TypeError, ValueError) as err:
@@ -342,7 +363,7 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
                           discount=0.97),
         pretrain=PretrainConfig(steps=30000, checkpoint_every=1000, log_every=250),
         finetune=FinetuneConfig(track=oval, episodes=8, max_episode_steps=2500,
-                                updates_per_step=0.5, start="mixed"),
+                                updates_per_step=0.5),
     )  # fmt: skip
     mini = RunConfig(
         name="mini",
@@ -358,7 +379,7 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
                           discount=0.97),
         pretrain=PretrainConfig(steps=45000, checkpoint_every=1500, log_every=500),
         finetune=FinetuneConfig(track=oval, episodes=12, max_episode_steps=2500,
-                                updates_per_step=0.5, start="mixed"),
+                                updates_per_step=0.5),
     )  # fmt: skip
     paper = RunConfig(
         name="paper",

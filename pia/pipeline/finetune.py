@@ -31,6 +31,7 @@ from pia.pipeline.pretrain import (
     rng_state,
     sequence_sampler,
 )
+from pia.pipeline.probes import build_probes, probe_log
 from pia.pipeline.rundir import RunDir, write_json_atomic
 from pia.progress import Progress
 
@@ -152,6 +153,7 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
     track_id = vocab.index(f.track)
     source_id = SOURCES.index(source_name(cfg))
     offline = sequence_sampler(open_offline(run, cfg.seed), cfg, tcfg.horizon)
+    probes = build_probes(cfg, offline)
     env = make_env(cfg)
     writer = _online_writer(run, cfg, env.core.dynamics.params_digest())
     online_path = run.dataset("online", f.track)
@@ -192,6 +194,7 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
                             "stage": "finetune",
                             "episode": k,
                             **namespaced("train", {a: float(b) for a, b in info.items()}),
+                            **probe_log(state, tcfg, probes),
                         }
                     )
                 extra = {"sampler_rng": rng_state(rng), "episodes_done": k + 1, **record}

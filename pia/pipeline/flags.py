@@ -11,7 +11,16 @@ import textwrap
 from functools import cache
 from typing import Any
 
-_SCALARS = {"int": int, "float": float, "str": str}
+_BOOLS = {"true": True, "false": False, "1": True, "0": False, "on": True, "off": False}
+
+
+def parse_bool(text: str) -> bool | str:
+    """'true' / 'false' (also 1/0, on/off, any case) -> bool; anything else is returned as
+    given, so that validation refuses it naming the flag, like every other bad value."""
+    return _BOOLS.get(text.strip().lower(), text)
+
+
+_SCALARS = {"int": int, "float": float, "str": str, "bool": parse_bool}
 
 
 @cache

@@ -15,7 +15,7 @@ import numpy as np
 
 from pia.pipeline.buffer import SOURCES, buffer_digest, open_offline, track_vocab
 from pia.pipeline.config import RunConfig
-from pia.pipeline.rundir import RunDir, config_digest
+from pia.pipeline.rundir import RunDir, config_digest, write_json_atomic
 from pia.progress import Progress
 
 OBS_DIM, ACT_DIM = 125, 3
@@ -115,12 +115,17 @@ def pretrain(run: RunDir, cfg: RunConfig) -> dict:
     """Run N_pre updates on batches from B_offline (Algorithm 1 lines 8-11)."""
     from pia.tdmpc2 import agent
 
+    from pia.pipeline.probes import build_probes, probe_log
+
     tcfg = agent_config(cfg)
     sampler = sequence_sampler(open_offline(run, cfg.seed), cfg, tcfg.horizon)
     latest = run.checkpoints / "pretrain-latest"
     final = run.checkpoints / "pretrained"
     if (final.with_suffix(".json")).exists():
         return {"resumed": "done", "steps": cfg.pretrain.steps}
+    # the resolved agent config (preset + flags + derived counts), for readers of the run
+    write_json_atomic(run.root / "agent.json", tcfg.to_dict())
+    probes = build_probes(cfg, sampler)
     record = provenance(run, cfg)
     if latest.with_suffix(".json").exists():
         state, _, meta = load_agent(latest, run, cfg)
@@ -130,6 +135,8 @@ def pretrain(run: RunDir, cfg: RunConfig) -> dict:
         rng = np.random.default_rng(cfg.seed + 1)
     start = int(state.step)
     p = cfg.pretrain
+    if start == 0:
+        run.log({"stage": "pretrain", "step": 0, **probe_log(state, tcfg, probes)})
     t0 = time.perf_counter()
     with Progress(p.steps, "pretrain", initial=start) as bar:
         for step in range(start + 1, p.steps + 1):
@@ -137,7 +144,8 @@ def pretrain(run: RunDir, cfg: RunConfig) -> dict:
             state, info = agent.update(state, tcfg, batch)
             if step % p.log_every == 0 or step == p.steps:
                 info = {k: float(v) for k, v in info.items()}
-                run.log({"stage": "pretrain", "step": step, **namespaced("train", info)})
+                probe = probe_log(state, tcfg, probes)
+                run.log({"stage": "pretrain", "step": step, **namespaced("train", info), **probe})
                 shown = {k.split("/")[-1]: info[k] for k in ("train/wm_loss", "train/pi_q_mean")
                          if k in info}  # fmt: skip
                 bar.update(step - bar.count, **shown)

@@ -185,6 +185,11 @@ def _update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2S
         "train/pi_entropy": -jnp.mean(pi_info.log_prob),
         "train/pi_log_std": jnp.mean(pi_info.log_std),
         "train/pi_saturation": jnp.mean(jnp.abs(pi_a) > SATURATED),
+        # per action dimension: bang-bang pedals can be right where bang-bang steering is not
+        **{
+            f"train/pi_saturation_a{i}": jnp.mean(jnp.abs(pi_a[..., i]) > SATURATED)
+            for i in range(pi_a.shape[-1])
+        },
         "train/pi_q_mean": q_mean,
         "train/value_scale": scale,
         "train/td_target_mean": jnp.mean(td),
