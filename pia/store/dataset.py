@@ -1,8 +1,10 @@
 """Read-only, memory-mapped access to a dataset directory, and episode sub-sampling.
 
-`Dataset.open` validates the manifest against every file (dtype, row shape, row count, file
-size, episode boundaries) and maps the large fields (obs, action, reward) without reading
-them; only the per-episode tables (a few int64 per episode) are loaded into RAM.
+`inspect` is the validation every open runs, by readers and writers alike: the manifest,
+every field file against it (dtype, row shape, header, committed bytes present), the episode
+tables against their checksums and against each other. `Dataset.open` then maps the large
+fields (obs, action, reward) without reading them; only the per-episode tables (a few
+numbers per episode) are loaded into RAM. `Dataset.verify` checks the large fields' bytes.
 """
 
 from __future__ import annotations
@@ -14,7 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pia.store.schema import Counts, field_table, read_manifest, read_npy_header
+from pia.store.integrity import FieldFile, check_field, read_data, verify_blocks
+from pia.store.manifest import Manifest, read_manifest_full
+from pia.store.schema import NPY_HEADER_BYTES, Counts, DatasetError, field_table
 
 
 @dataclass(frozen=True)
@@ -45,38 +49,70 @@ def _physical_memory_bytes() -> int:
         return 0
 
 
-def _load_field(path: Path, spec, rows: int, random_access: bool | None) -> np.ndarray:
-    """The first `rows` rows of a field file, memory-mapped read-only (never read whole).
+# EpisodeTable attribute -> field of the episode axis.
+_TABLE_FIELDS = {
+    "obs_start": "episode_obs_start",
+    "trans_start": "episode_trans_start",
+    "length": "episode_length",
+    "terminated": "episode_terminated",
+    "truncated": "episode_truncated",
+    "ret": "episode_return",
+}
+
+
+@dataclass(frozen=True)
+class Inspection:
+    """A dataset directory that passed `inspect`."""
+
+    manifest: Manifest
+    files: dict[str, FieldFile]
+    episodes: EpisodeTable
+
+
+def inspect(path: Path) -> Inspection:
+    """Validate the dataset at `path` without changing it; DatasetError (or
+    DatasetFileMissing) naming the file and what is wrong. O(episodes): the large fields'
+    bytes are not read (see `Dataset.verify`)."""
+    path = Path(path)
+    m = read_manifest_full(path)
+    files = {s.name: check_field(path, s, m.counts.rows(s.axis)) for s in field_table(m.meta)}
+    cols, raw = {}, {}
+    for attr, name in _TABLE_FIELDS.items():
+        ff = files[name]
+        raw[name] = read_data(ff, 0, ff.data_bytes)
+        if ff.spec.dtype == "|b1" and (np.frombuffer(raw[name], np.uint8) > 1).any():
+            raise DatasetError(f"{ff.file}: holds bytes other than 0 and 1 (not booleans)")
+        cols[attr] = np.frombuffer(raw[name], ff.spec.dtype).copy()
+    table = EpisodeTable(**cols)
+    _check_episodes(path, table, m.counts)  # first: its message says more than a checksum's
+    if m.checksums is not None:
+        for name, data in raw.items():
+            verify_blocks(files[name], m.checksums.blocks[name], m.checksums.block_bytes, data)
+    return Inspection(m, files, table)
+
+
+def _map(ff: FieldFile, random_access: bool | None) -> np.ndarray:
+    """The committed rows of a field file, memory-mapped read-only (never read whole).
 
     `random_access` (None: when the file exceeds half the physical memory) advises the map
     MADV_RANDOM, switching read-ahead off. A store that fits the page cache warms up faster
     with read-ahead; one larger than RAM would read ~128 KiB per 4 KiB page that a sampler
     touches (reference/store.md, Benchmarks).
     """
-    file = path / spec.file
-    if not file.is_file():
-        raise FileNotFoundError(f"{file}: missing (manifest lists field {spec.name!r})")
-    dtype, shape, offset = read_npy_header(file)
-    if dtype != np.dtype(spec.dtype) or tuple(shape[1:]) != spec.row_shape:
-        raise ValueError(
-            f"{file}: array is {dtype} with rows of {tuple(shape[1:])}, manifest "
-            f"says {np.dtype(spec.dtype)} with rows of {spec.row_shape}"
-        )
-    if shape[0] < rows:
-        raise ValueError(f"{file}: has {shape[0]} rows, manifest commits {rows} (truncated?)")
-    need = offset + int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-    size = os.path.getsize(file)
-    if size < need:
-        raise ValueError(f"{file}: truncated, {size} bytes on disk, header promises {need}")
-    if rows == 0:
-        return np.zeros((0, *spec.row_shape), dtype)
-    with open(file, "rb") as f:
-        mm = mmap.mmap(f.fileno(), need, access=mmap.ACCESS_READ)
+    spec = ff.spec
+    if ff.rows == 0:
+        return np.zeros((0, *spec.row_shape), spec.dtype)
+    need = NPY_HEADER_BYTES + ff.data_bytes
+    try:
+        with open(ff.file, "rb") as f:
+            mm = mmap.mmap(f.fileno(), need, access=mmap.ACCESS_READ)
+    except (OSError, ValueError) as err:
+        raise DatasetError(f"{ff.file}: cannot map its committed bytes ({err})") from None
     if random_access is None:
-        random_access = need > _physical_memory_bytes() // 2
+        random_access = ff.size > _physical_memory_bytes() // 2
     if random_access and hasattr(mmap, "MADV_RANDOM"):
         mm.madvise(mmap.MADV_RANDOM)
-    arr = np.ndarray((rows, *spec.row_shape), dtype, buffer=mm, offset=offset)
+    arr = np.ndarray((ff.rows, *spec.row_shape), spec.dtype, buffer=mm, offset=NPY_HEADER_BYTES)
     arr.flags.writeable = False
     return arr
 
@@ -89,36 +125,65 @@ class Dataset:
     def __init__(self, path: Path, random_access: bool | None = None):
         self.path = Path(path)
         self.random_access = random_access
+        self.commit = None
         self.refresh(force=True)
 
     @classmethod
-    def open(cls, path: str | Path, random_access: bool | None = None) -> Dataset:
-        """Open and validate. random_access: MADV_RANDOM on the maps (None: automatic, on
-        for files larger than half the physical memory)."""
-        return cls(Path(path), random_access)
+    def open(
+        cls, path: str | Path, random_access: bool | None = None, verify: bool = False
+    ) -> Dataset:
+        """Open and validate (`inspect`). random_access: MADV_RANDOM on the maps (None:
+        automatic, on for files larger than half the physical memory). verify: also check
+        every byte of the large fields against the manifest's checksums (reads them all)."""
+        ds = cls(Path(path), random_access)
+        if verify:
+            ds.verify()
+        return ds
 
     def refresh(self, force: bool = False) -> bool:
         """Re-read the manifest; if it committed more (or `force`), re-map and re-validate.
-        Returns whether anything changed."""
-        meta, counts, commit = read_manifest(self.path)
-        if not force and commit == self.commit:
+        Returns whether anything changed. A dataset that did not just grow (fewer episodes,
+        other meta, rewritten episodes) raises DatasetError: views and samplers built on it
+        would silently point at other data."""
+        if not force and read_manifest_full(self.path).commit == self.commit:
             return False
-        if not force and meta != self.meta:
-            raise ValueError(f"{self.path}: meta changed while open")
-        arrays = {
-            s.name: _load_field(self.path, s, counts.rows(s.axis), self.random_access)
-            for s in field_table(meta)
-        }
-        table = EpisodeTable(
-            *(
-                np.array(arrays[f"episode_{n}"])
-                for n in ("obs_start", "trans_start", "length", "terminated", "truncated", "return")
-            )
+        ins = inspect(self.path)
+        if not force:
+            self._check_grew(ins)
+        m = ins.manifest
+        maps = {n: _map(ins.files[n], self.random_access) for n in ("obs", "action", "reward")}
+        self.meta, self.counts, self.commit = m.meta, m.counts, m.commit
+        self.checksums, self._files = m.checksums, ins.files
+        self.obs, self.action, self.reward = maps["obs"], maps["action"], maps["reward"]
+        self.episodes = ins.episodes
+        return True
+
+    def _check_grew(self, ins: Inspection) -> None:
+        m, old = ins.manifest, self.episodes
+        if m.meta != self.meta:
+            raise DatasetError(f"{self.path}: meta changed while open")
+        e = len(old.length)
+        same = m.counts.episodes >= e and all(
+            np.array_equal(getattr(ins.episodes, a)[:e], getattr(old, a)) for a in _TABLE_FIELDS
         )
-        _check_episodes(self.path, table, counts)
-        self.meta, self.counts, self.commit = meta, counts, commit
-        self.obs, self.action, self.reward = arrays["obs"], arrays["action"], arrays["reward"]
-        self.episodes = table
+        if m.commit <= self.commit or not same:
+            raise DatasetError(
+                f"{self.path}: changed under a reader (commit {self.commit} -> {m.commit}, "
+                f"episodes {e} -> {m.counts.episodes}, first {e} episodes "
+                f"{'unchanged' if same else 'rewritten'}): it was replaced or rolled back, "
+                f"not appended to; open it again"
+            )
+
+    def verify(self) -> bool:
+        """Check every committed byte of obs, action and reward against the manifest's block
+        crc32s (the episode tables are checked on every open). Reads the whole dataset.
+        True when checked; False for a dataset written before checksums existed (nothing to
+        compare with); DatasetError naming the file and block on a mismatch."""
+        if self.checksums is None:
+            return False
+        cs = self.checksums
+        for name in ("obs", "action", "reward"):
+            verify_blocks(self._files[name], cs.blocks[name], cs.block_bytes)
         return True
 
     @property

@@ -1,16 +1,16 @@
-"""The on-disk schema of a dataset: metadata, the field table, the manifest and the `.npy`
+"""The on-disk schema of a dataset: metadata, the field table, counts and the `.npy`
 headers. A dataset is a directory holding `manifest.json` and one `.npy` file per field; the
 manifest's counts say how many leading rows of each file are committed (reference/store.md).
 
-Everything here is plain data and validation; `writer.py` and `dataset.py` do the I/O.
+Everything here is plain data and validation; `manifest.py` parses and writes the manifest,
+`integrity.py` checks the field files against it, `writer.py` and `dataset.py` do the I/O.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import tempfile
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +26,20 @@ LOCK = ".writer.lock"
 # Fixed so that the writer can rewrite the shape in place when a file grows (chunked growth)
 # without moving the data; 128 bytes keeps the data 64-byte aligned as NEP 1 asks.
 NPY_HEADER_BYTES = 128
+
+
+class DatasetError(ValueError):
+    """A dataset directory, its manifest or a field file is damaged or inconsistent, or the
+    store refuses an input; the message starts with the file (or argument) concerned."""
+
+
+class DatasetFileMissing(DatasetError, FileNotFoundError):
+    """A file the dataset needs is absent (also a FileNotFoundError)."""
+
+
+def is_int(value) -> bool:
+    """An integer that is not a bool (JSON `true` must not count as 1)."""
+    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
 
 
 @dataclass(frozen=True)
@@ -66,20 +80,36 @@ class DatasetMeta:
             value = getattr(self, name)
             if not isinstance(value, str) or not value:
                 raise ValueError(f"DatasetMeta.{name} must be a non-empty string, got {value!r}")
+        for name in ("surface", "dynamics", "dynamics_digest", "policy", "code_version"):
+            if not isinstance(getattr(self, name), str):
+                raise ValueError(
+                    f"DatasetMeta.{name} must be a string, got {getattr(self, name)!r}"
+                )
         for name in ("obs_dim", "act_dim"):
             value = getattr(self, name)
-            if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < 1:
+            if not is_int(value) or value < 1:
                 raise ValueError(f"DatasetMeta.{name} must be a positive int, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        if not is_int(self.seed):
+            raise ValueError(f"DatasetMeta.seed must be an int, got {self.seed!r}")
+        object.__setattr__(self, "seed", int(self.seed))
+        if not isinstance(self.extra, dict):
+            raise ValueError(f"DatasetMeta.extra must be a dict, got {self.extra!r}")
         try:
-            json.dumps(self.extra)
-        except TypeError as err:
+            text = json.dumps(self.extra, allow_nan=False)
+        except (TypeError, ValueError) as err:
             raise ValueError(f"DatasetMeta.extra must be JSON-serialisable: {err}") from None
+        # As it will read back from the manifest (tuples become lists, keys strings), so that
+        # a writer's meta compares equal to the stored one.
+        object.__setattr__(self, "extra", json.loads(text))
 
     def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     @classmethod
     def from_json(cls, blob: dict[str, Any]) -> DatasetMeta:
+        if not isinstance(blob, dict):
+            raise ValueError(f"manifest meta must be a JSON object, got {blob!r}")
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(blob) - names)
         if unknown:
@@ -246,94 +276,23 @@ class Counts:
         ]
 
 
-def manifest_blob(meta: DatasetMeta, counts: Counts, commit: int) -> dict[str, Any]:
-    return {
-        "format": FORMAT,
-        "schema_version": SCHEMA_VERSION,
-        "meta": meta.to_json(),
-        "counts": {
-            "episodes": counts.episodes,
-            "transitions": counts.transitions,
-            "observations": counts.observations,
-        },
-        "commit": commit,
-        "fields": [f.to_json() for f in field_table(meta)],
-    }
+def row_bytes(spec: FieldSpec) -> int:
+    return np.dtype(spec.dtype).itemsize * math.prod(spec.row_shape)
 
 
 def read_manifest(path: Path) -> tuple[DatasetMeta, Counts, int]:
-    """Parse and check `path/manifest.json`; ValueError naming what is wrong."""
-    file = path / MANIFEST
-    if not file.is_file():
-        raise FileNotFoundError(f"{path}: not a pia dataset (no {MANIFEST})")
-    try:
-        blob = json.loads(file.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ValueError(f"{file}: malformed JSON ({err})") from None
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise ValueError(f"{file}: format is {blob.get('format')!r}, expected {FORMAT!r}")
-    if blob.get("schema_version") != SCHEMA_VERSION:
-        raise ValueError(
-            f"{file}: schema_version {blob.get('schema_version')!r}, this code "
-            f"reads {SCHEMA_VERSION}"
-        )
-    for key in ("meta", "counts", "fields", "commit"):
-        if key not in blob:
-            raise ValueError(f"{file}: missing key {key!r}")
-    meta = DatasetMeta.from_json(blob["meta"])
-    c = blob["counts"]
-    try:
-        counts = Counts(int(c["episodes"]), int(c["transitions"]))
-    except (KeyError, TypeError, ValueError):
-        raise ValueError(f"{file}: malformed counts {c!r}") from None
-    if counts.episodes < 0 or counts.transitions < counts.episodes:
-        raise ValueError(f"{file}: impossible counts {c!r} (each episode has >= 1 transition)")
-    if c.get("observations") != counts.observations:
-        raise ValueError(
-            f"{file}: counts.observations {c.get('observations')!r} != "
-            f"transitions + episodes = {counts.observations}"
-        )
-    expected = [f.to_json() for f in field_table(meta)]
-    if blob["fields"] != expected:
-        got = {f.get("name"): f for f in blob["fields"] if isinstance(f, dict)}
-        for spec in expected:
-            if got.get(spec["name"]) != spec:
-                raise ValueError(
-                    f"{file}: field {spec['name']!r} is {got.get(spec['name'])}, "
-                    f"schema {SCHEMA_VERSION} says {spec}"
-                )
-        extra = sorted(set(got) - {e["name"] for e in expected})
-        raise ValueError(f"{file}: unexpected fields {extra}")
-    return meta, counts, int(blob["commit"])
+    """(meta, counts, commit) of `path/manifest.json` (pia.store.manifest does the work)."""
+    from pia.store.manifest import read_manifest_full
+
+    m = read_manifest_full(path)
+    return m.meta, m.counts, m.commit
 
 
-def fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+def write_manifest(path: Path, meta: DatasetMeta, counts: Counts, commit: int, **kw) -> None:
+    """pia.store.manifest.write_manifest, kept here for callers of the schema module."""
+    from pia.store.manifest import write_manifest as write
 
-
-def write_manifest(
-    path: Path, meta: DatasetMeta, counts: Counts, commit: int, durable: bool = True
-) -> None:
-    """Atomically replace `path/manifest.json`: write a temp file, fsync, os.replace, fsync
-    the directory. Readers see the old manifest or the new one, never a torn one."""
-    blob = json.dumps(manifest_blob(meta, counts, commit), indent=1, sort_keys=True).encode()
-    fd, tmp = tempfile.mkstemp(dir=path, prefix=".manifest.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(blob)
-            f.flush()
-            if durable:
-                os.fsync(f.fileno())
-        os.replace(tmp, path / MANIFEST)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    if durable:
-        fsync_dir(path)
+    write(path, meta, counts, commit, **kw)
 
 
 def npy_header(dtype: str, shape: tuple[int, ...]) -> bytes:
@@ -347,9 +306,13 @@ def npy_header(dtype: str, shape: tuple[int, ...]) -> bytes:
 
 
 def read_npy_header(file: Path) -> tuple[np.dtype, tuple[int, ...], int]:
-    """(dtype, shape, data offset) of a .npy file; ValueError if it is not a plain C-order
-    array file."""
-    with open(file, "rb") as f:
+    """(dtype, shape, data offset) of a .npy file; DatasetError if it is not a plain C-order
+    array file or cannot be read."""
+    try:
+        f = open(file, "rb")
+    except OSError as err:
+        raise DatasetError(f"{file}: cannot read ({err.strerror or err})") from None
+    with f:
         try:
             version = np.lib.format.read_magic(f)
             if version == (1, 0):
@@ -357,8 +320,8 @@ def read_npy_header(file: Path) -> tuple[np.dtype, tuple[int, ...], int]:
             else:
                 shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
         except (ValueError, OSError, SyntaxError) as err:
-            raise ValueError(f"{file}: not a valid .npy file ({err})") from None
+            raise DatasetError(f"{file}: not a valid .npy file ({err})") from None
         offset = f.tell()
     if fortran or dtype.hasobject:
-        raise ValueError(f"{file}: fortran-order or object arrays are not allowed")
+        raise DatasetError(f"{file}: fortran-order or object arrays are not allowed")
     return dtype, shape, offset

@@ -4,8 +4,12 @@ Each field is one `.npy` file with capacity for more rows than are committed. Gr
 whole chunks: the file is extended (sparse) first, then its fixed-size header is rewritten in
 place with the new row count, so the file is a valid `.npy` at every moment. A commit
 (one episode) writes the rows past the committed ones, fsyncs every data file, then atomically
-replaces the manifest, whose counts are what readers trust. A crash at any moment therefore
-leaves the previous manifest or the new one, and every committed row intact.
+replaces the manifest, whose counts and block checksums are what readers trust. A crash at any
+moment therefore leaves the previous manifest or the new one, and every committed row intact.
+
+Opening for append runs the readers' validation (`dataset.inspect`) before touching anything,
+so a damaged dataset is refused, never "repaired"; the rules are in reference/store.md,
+"Opening for append".
 """
 
 from __future__ import annotations
@@ -17,47 +21,51 @@ from pathlib import Path
 
 import numpy as np
 
+from pia.store.dataset import inspect
+from pia.store.integrity import extend_blocks, file_blocks
+from pia.store.manifest import (
+    CHECKSUM_BLOCK_BYTES,
+    Checksums,
+    fsync_dir,
+    read_manifest_full,
+    write_manifest,
+)
 from pia.store.schema import (
     LOCK,
     MANIFEST,
     NPY_HEADER_BYTES,
     Counts,
+    DatasetError,
     DatasetMeta,
     FieldSpec,
     field_table,
     first_meta_difference,
-    fsync_dir,
+    is_int,
     npy_header,
-    read_manifest,
-    read_npy_header,
-    write_manifest,
+    row_bytes,
 )
 
 
 class _GrowingNpy:
     """One field file opened for appending; rows beyond the manifest's count are scratch."""
 
-    def __init__(self, path: Path, spec: FieldSpec, chunk_rows: int, create: bool):
+    def __init__(self, path: Path, spec: FieldSpec, chunk_rows: int, capacity: int | None):
+        """capacity: rows of the existing file usable as they are (`FieldFile.capacity`);
+        None creates the file afresh (only when none of it is committed)."""
         self.file = path / spec.file
         self.spec = spec
         self.chunk_rows = chunk_rows
         self.dtype = np.dtype(spec.dtype)
-        self.row_bytes = self.dtype.itemsize * int(np.prod(spec.row_shape, dtype=np.int64))
+        self.row_bytes = row_bytes(spec)
         self.fd = os.open(self.file, os.O_RDWR | os.O_CREAT, 0o644)
-        if create:
-            self.capacity = 0
-            os.ftruncate(self.fd, 0)
-            self._resize(chunk_rows)
-            return
-        dtype, shape, offset = read_npy_header(self.file)
-        if dtype != self.dtype or tuple(shape[1:]) != spec.row_shape or offset != NPY_HEADER_BYTES:
+        try:
+            if capacity is None:
+                os.ftruncate(self.fd, 0)
+            self.capacity = capacity or 0
+            self._resize(max(self.capacity, chunk_rows))
+        except BaseException:
             os.close(self.fd)
-            raise ValueError(
-                f"{self.file}: is {dtype}{shape} (header {offset} B), schema says "
-                f"{self.dtype} rows of {spec.row_shape} (header {NPY_HEADER_BYTES} B)"
-            )
-        self.capacity = int(shape[0])
-        self._resize(max(self.capacity, chunk_rows))
+            raise
 
     def _resize(self, rows: int) -> None:
         # Extend first, then announce: the header never promises bytes the file lacks.
@@ -71,7 +79,7 @@ class _GrowingNpy:
         end = row0 + len(rows)
         if end > self.capacity:
             self._resize(-(-end // self.chunk_rows) * self.chunk_rows)
-        view = memoryview(np.ascontiguousarray(rows, dtype=self.dtype)).cast("B")
+        view = memoryview(rows).cast("B")
         offset = NPY_HEADER_BYTES + row0 * self.row_bytes
         while len(view):
             done = os.pwrite(self.fd, view, offset)
@@ -91,18 +99,35 @@ class _GrowingNpy:
         os.close(self.fd)
 
 
-def _as_rows(name: str, value, dtype, shape: tuple[int, ...]) -> np.ndarray:
+def _as_rows(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
+    """`value` as float32 rows of `shape`. Allowed inputs: bool, integer and real floating
+    arrays of any width, rounded to the nearest float32; refused (ValueError naming `name`):
+    complex, strings, objects, other shapes, NaN/inf, and finite values beyond the float32
+    range (they would become inf)."""
     arr = np.asarray(value)
+    if arr.dtype.kind not in "biuf":
+        raise DatasetError(
+            f"{name}: dtype {arr.dtype} refused (bool, integer or real float only; complex "
+            f"would lose its imaginary part)"
+        )
     if arr.shape != shape:
-        raise ValueError(f"{name}: shape {arr.shape}, expected {shape}")
-    if not (np.issubdtype(arr.dtype, np.number) or arr.dtype == np.bool_):
-        raise ValueError(f"{name}: dtype {arr.dtype} is not numeric")
-    arr = arr.astype(dtype, copy=False)
-    bad = ~np.isfinite(arr)
+        raise DatasetError(f"{name}: shape {arr.shape}, expected {shape}")
+    out = np.array(arr, dtype=np.float32, order="C")
+    bad = ~np.isfinite(out)
     if bad.any():
         first = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ValueError(f"{name}: {int(bad.sum())} non-finite values, first at index {first}")
-    return arr
+        if np.isfinite(arr[first]):
+            raise DatasetError(
+                f"{name}: value {arr[first]!r} at index {first} overflows float32 "
+                f"({int(bad.sum())} such values)"
+            )
+        raise DatasetError(f"{name}: {int(bad.sum())} non-finite values, first at index {first}")
+    return out
+
+
+def _is_scratch(name: str) -> bool:
+    """A temp manifest a crash mid-commit left behind: never committed, safe to delete."""
+    return name.startswith(".manifest.") and name.endswith(".tmp")
 
 
 class DatasetWriter:
@@ -113,6 +138,7 @@ class DatasetWriter:
     Whole episodes: add_episode(). Live (online buffer): start_episode(obs0),
     add_step(action, reward, next_obs) ..., end_episode(terminated, truncated). Only ended
     episodes are committed and visible to readers; an open episode is dropped by close().
+    `checksum_block_bytes` only applies when the dataset is created (then it is stored).
     """
 
     def __init__(
@@ -122,9 +148,17 @@ class DatasetWriter:
         chunk_transitions: int = 65536,
         chunk_episodes: int = 1024,
         durable: bool = True,
+        checksum_block_bytes: int = CHECKSUM_BLOCK_BYTES,
     ):
-        if chunk_transitions < 1 or chunk_episodes < 1:
-            raise ValueError("chunk_transitions and chunk_episodes must be >= 1")
+        if not isinstance(meta, DatasetMeta):
+            raise TypeError(f"DatasetWriter: meta must be a DatasetMeta, got {meta!r:.80}")
+        for name, value in (
+            ("chunk_transitions", chunk_transitions),
+            ("chunk_episodes", chunk_episodes),
+            ("checksum_block_bytes", checksum_block_bytes),
+        ):
+            if not is_int(value) or value < 1:
+                raise ValueError(f"DatasetWriter: {name} must be an int >= 1, got {value!r}")
         if not meta.code_version:
             import pia
 
@@ -132,136 +166,242 @@ class DatasetWriter:
         self.path = Path(path)
         self.meta = meta
         self.durable = durable
+        self._block_bytes = int(checksum_block_bytes)
+        self._chunk = {
+            "obs": chunk_transitions + chunk_episodes,
+            "transition": chunk_transitions,
+            "episode": chunk_episodes,
+        }
+        self._check_sizes()
+        if self.path.exists() and not self.path.is_dir():
+            raise DatasetError(f"{self.path}: exists and is not a directory")
+        if self.path.is_dir() and not (self.path / MANIFEST).exists():
+            self._check_fresh_dir()  # before creating even the lock file
         self.path.mkdir(parents=True, exist_ok=True)
-        self._lock_fd = os.open(self.path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            self._lock_fd = os.open(self.path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as err:
+            raise DatasetError(f"{self.path / LOCK}: cannot open ({err.strerror})") from None
         try:
             fcntl.flock(self._lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(self._lock_fd)
             raise RuntimeError(f"{self.path}: another DatasetWriter has it open") from None
         self._files: dict[str, _GrowingNpy] = {}
+        self._pending: dict[str, list] | None = None
         try:
-            self._open_files(chunk_transitions, chunk_episodes)
+            if (self.path / MANIFEST).exists():
+                self._resume()
+            else:
+                self._create()
         except BaseException:
             self._release()
             raise
-        self._pending: dict[str, list] | None = None
 
-    def _open_files(self, chunk_transitions: int, chunk_episodes: int) -> None:
-        specs = field_table(self.meta)
-        chunk = {
-            "obs": chunk_transitions + chunk_episodes,
-            "transition": chunk_transitions,
-            "episode": chunk_episodes,
-        }
-        for stale in self.path.glob(".manifest.*.tmp"):  # left by a crash mid-commit
-            stale.unlink()
-        exists = (self.path / MANIFEST).is_file()
-        if exists:
-            old, self.counts, self.commit = read_manifest(self.path)
-            name = first_meta_difference(old, self.meta)
-            if name is not None:
-                raise ValueError(
-                    f"{self.path}: cannot append, meta field {name} differs "
-                    f"(dataset: {getattr(old, name)!r}, "
-                    f"writer: {getattr(self.meta, name)!r})"
+    def _check_sizes(self) -> None:
+        """Refuse layouts whose files could not be written (before anything is created)."""
+        for spec in field_table(self.meta):
+            if self._chunk[spec.axis] * row_bytes(spec) > 2**50:
+                raise DatasetError(
+                    f"DatasetWriter: a chunk of {spec.file} would take "
+                    f"{self._chunk[spec.axis]} x {row_bytes(spec)} B > 1 PiB; lower the chunks"
                 )
-        else:
-            ours = {s.file for s in specs} | {LOCK}
-            strangers = sorted(p.name for p in self.path.iterdir() if p.name not in ours)
-            if strangers:
-                raise ValueError(
-                    f"{self.path}: has no {MANIFEST} but holds other files "
-                    f"{strangers[:5]}; refusing to write a dataset there"
-                )
-            self.counts, self.commit = Counts(0, 0), 0
-        for spec in specs:
-            self._files[spec.name] = _GrowingNpy(
-                self.path, spec, chunk[spec.axis], create=not exists
+            try:
+                npy_header(spec.dtype, (2**53, *spec.row_shape))
+            except ValueError:
+                raise DatasetError(
+                    f"DatasetWriter: rows of {spec.row_shape} do not fit the store's "
+                    f"{NPY_HEADER_BYTES}-byte .npy header (obs_dim / act_dim too large)"
+                ) from None
+
+    def _check_fresh_dir(self) -> None:
+        """A directory without a manifest may hold only what a never-committed writer leaves
+        (the lock, temp manifests). Field files there belong to a dataset that lost its
+        manifest, or to a creation that crashed before our manifest-first order existed:
+        nothing says which rows are committed, and creating would truncate them."""
+        names = {p.name for p in self.path.iterdir()}
+        layout = sorted(names & {s.file for s in field_table(self.meta)})
+        if layout:
+            raise DatasetError(
+                f"{self.path}: holds field files {layout} but no {MANIFEST}, so nothing says "
+                f"which of their rows are committed; refusing to write there (it would "
+                f"truncate them). Restore {MANIFEST} from a copy, or, to start a new dataset "
+                f"there on purpose, delete those files first"
             )
-            if self._files[spec.name].capacity < self.counts.rows(spec.axis):
-                raise ValueError(
-                    f"{self._files[spec.name].file}: holds fewer rows than the "
-                    f"manifest commits (truncated file)"
-                )
-        if not exists:
-            self._commit(self.counts)
+        strangers = sorted(n for n in names if n != LOCK and not _is_scratch(n))
+        if strangers:
+            raise DatasetError(
+                f"{self.path}: has no {MANIFEST} but holds other files "
+                f"{strangers[:5]}; refusing to write a dataset there"
+            )
 
-    def _commit(self, counts: Counts) -> None:
+    def _remove_scratch(self) -> None:
+        for p in self.path.iterdir():
+            if _is_scratch(p.name):
+                p.unlink(missing_ok=True)
+
+    def _create(self) -> None:
+        """Manifest first (nothing committed), then the files: a crash in between leaves a
+        dataset that commits no rows, which the next writer recreates; never field files
+        without a manifest."""
+        self._check_fresh_dir()  # again, now under the lock
+        self._remove_scratch()
+        self.counts, self.commit = Counts(0, 0), 0
+        self._blocks = {s.name: () for s in field_table(self.meta)}
+        try:
+            self._commit(self.counts, self._blocks)
+            self._make_files(capacities=None)
+        except BaseException:  # leave the directory as we found it (the lock file aside)
+            for f in self._files.values():
+                f.close()
+            self._files = {}
+            for spec in field_table(self.meta):
+                (self.path / spec.file).unlink(missing_ok=True)
+            (self.path / MANIFEST).unlink(missing_ok=True)
+            raise
+
+    def _make_files(self, capacities: dict[str, int] | None) -> None:
+        for spec in field_table(self.meta):
+            cap = None if capacities is None else capacities[spec.name]
+            self._files[spec.name] = _GrowingNpy(self.path, spec, self._chunk[spec.axis], cap)
+
+    def _resume(self) -> None:
+        m = read_manifest_full(self.path)
+        name = first_meta_difference(m.meta, self.meta)
+        if name is not None:
+            raise DatasetError(
+                f"{self.path}: cannot append, meta field {name} differs "
+                f"(dataset: {getattr(m.meta, name)!r}, writer: {getattr(self.meta, name)!r})"
+            )
+        if m.checksums is not None:
+            self._block_bytes = m.checksums.block_bytes
+        if m.counts.episodes == 0:
+            # Nothing is committed, so no file holds data to keep: recreate them all (this is
+            # how a writer that crashed while creating the dataset is recovered).
+            self.counts, self.commit = m.counts, m.commit
+            self._blocks = {s.name: () for s in field_table(self.meta)}
+            self._remove_scratch()
+            self._make_files(capacities=None)
+            return
+        ins = inspect(self.path)  # the readers' validation: damage is refused, not repaired
+        m = ins.manifest
+        if m.checksums is None:  # written before checksums: take them from the files now
+            blocks = {n: file_blocks(ff, self._block_bytes) for n, ff in ins.files.items()}
+        else:
+            blocks = dict(m.checksums.blocks)
+        self.counts, self.commit, self._blocks = m.counts, m.commit, blocks
+        self._remove_scratch()
+        self._make_files({n: ff.capacity for n, ff in ins.files.items()})
+
+    def _commit(self, counts: Counts, blocks: dict[str, tuple[int, ...]]) -> None:
         if self.durable:
             for f in self._files.values():
                 f.sync()
             fsync_dir(self.path)
-        self.commit += 1
-        write_manifest(self.path, self.meta, counts, self.commit, durable=self.durable)
-        self.counts = counts
+        commit = self.commit + 1
+        checksums = Checksums(self._block_bytes, blocks)
+        try:
+            write_manifest(
+                self.path, self.meta, counts, commit, durable=self.durable, checksums=checksums
+            )
+        except BaseException:
+            # Failed after the replace (e.g. the directory fsync): the commit stands, and the
+            # next append must not overwrite it.
+            try:
+                landed = read_manifest_full(self.path).commit == commit
+            except (OSError, ValueError):
+                landed = False
+            if landed:
+                self.counts, self.commit, self._blocks = counts, commit, blocks
+            raise
+        self.counts, self.commit, self._blocks = counts, commit, blocks
 
     # ---- whole episodes -------------------------------------------------------------------
 
     def add_episode(self, obs, action, reward, terminated: bool, truncated: bool) -> None:
         """Commit one episode: obs (T+1, D) with the final observation, action (T, A),
-        reward (T,); T >= 1. Non-finite values or wrong shapes raise ValueError."""
+        reward (T,); T >= 1. Refused (ValueError, nothing written): wrong shapes, dtypes
+        other than bool/int/real float, NaN/inf, values beyond float32. If writing fails
+        (disk full, ...) the dataset stays exactly as committed before: the manifest is
+        only replaced after every row is written."""
         if self._files is None:
             raise RuntimeError("DatasetWriter is closed")
         num_steps = len(np.asarray(reward).reshape(-1)) if np.ndim(reward) == 1 else -1
         if num_steps < 1:
-            raise ValueError(f"reward: shape {np.shape(reward)}, expected (T,) with T >= 1")
+            raise DatasetError(f"reward: shape {np.shape(reward)}, expected (T,) with T >= 1")
         meta = self.meta
-        obs = _as_rows("obs", obs, np.float32, (num_steps + 1, meta.obs_dim))
-        action = _as_rows("action", action, np.float32, (num_steps, meta.act_dim))
-        reward = _as_rows("reward", reward, np.float32, (num_steps,))
+        obs = _as_rows("obs", obs, (num_steps + 1, meta.obs_dim))
+        action = _as_rows("action", action, (num_steps, meta.act_dim))
+        reward = _as_rows("reward", reward, (num_steps,))
         for name, flag in (("terminated", terminated), ("truncated", truncated)):
             if not isinstance(flag, bool | np.bool_):
-                raise ValueError(f"{name} must be a bool, got {flag!r}")
-        c, e = self.counts, self.counts.episodes
-        f = self._files
-        f["obs"].write(c.observations, obs)
-        f["action"].write(c.transitions, action)
-        f["reward"].write(c.transitions, reward)
-        f["episode_obs_start"].write(e, np.array([c.observations], np.int64))
-        f["episode_trans_start"].write(e, np.array([c.transitions], np.int64))
-        f["episode_length"].write(e, np.array([num_steps], np.int64))
-        f["episode_terminated"].write(e, np.array([bool(terminated)]))
-        f["episode_truncated"].write(e, np.array([bool(truncated)]))
-        f["episode_return"].write(e, np.array([reward.sum(dtype=np.float64)]))
-        self._commit(Counts(e + 1, c.transitions + num_steps))
+                raise DatasetError(f"{name} must be a bool, got {flag!r}")
+        c = self.counts
+        rows = {
+            "obs": obs,
+            "action": action,
+            "reward": reward,
+            "episode_obs_start": [c.observations],
+            "episode_trans_start": [c.transitions],
+            "episode_length": [num_steps],
+            "episode_terminated": [bool(terminated)],
+            "episode_truncated": [bool(truncated)],
+            "episode_return": [reward.sum(dtype=np.float64)],
+        }
+        blocks = {}
+        for spec in field_table(meta):
+            data = np.ascontiguousarray(rows[spec.name], dtype=spec.dtype)
+            row0 = c.rows(spec.axis)
+            self._files[spec.name].write(row0, data)
+            blocks[spec.name] = extend_blocks(
+                self._blocks[spec.name], row0 * row_bytes(spec), data, self._block_bytes
+            )
+        self._commit(Counts(c.episodes + 1, c.transitions + num_steps), blocks)
 
     # ---- live episodes (online buffer) ----------------------------------------------------
 
     def start_episode(self, obs0) -> None:
+        """Begin a live episode at observation obs0 (D,). Each step is checked as it comes
+        (the rules of add_episode), so bad input fails at the step, not at the end."""
         if self._pending is not None:
             raise RuntimeError("start_episode: the previous episode was not ended")
         if np.shape(obs0) != (self.meta.obs_dim,):
-            raise ValueError(
+            raise DatasetError(
                 f"start_episode: obs0 shape {np.shape(obs0)}, expected ({self.meta.obs_dim},)"
             )
-        self._pending = {"obs": [np.array(obs0, np.float32)], "action": [], "reward": []}
+        obs0 = _as_rows("start_episode: obs0", obs0, (self.meta.obs_dim,))
+        self._pending = {"obs": [obs0], "action": [], "reward": []}
 
     def add_step(self, action, reward, next_obs) -> None:
+        """One transition of the live episode: action (A,), scalar reward, next_obs (D,)."""
         if self._pending is None:
             raise RuntimeError("add_step before start_episode")
         step = len(self._pending["action"])
-        for name, value, dim in (
-            ("action", action, self.meta.act_dim),
-            ("next_obs", next_obs, self.meta.obs_dim),
+        checked = []
+        for name, value, shape in (
+            ("action", action, (self.meta.act_dim,)),
+            ("reward", reward, ()),
+            ("next_obs", next_obs, (self.meta.obs_dim,)),
         ):
-            if np.shape(value) != (dim,):
-                raise ValueError(
-                    f"add_step {step}: {name} shape {np.shape(value)}, expected ({dim},)"
+            if np.shape(value) != shape:
+                raise DatasetError(
+                    f"add_step {step}: {name} shape {np.shape(value)}, expected {shape}"
                 )
-        self._pending["action"].append(np.array(action, np.float32))
-        self._pending["reward"].append(np.float32(reward))
-        self._pending["obs"].append(np.array(next_obs, np.float32))
+            checked.append(_as_rows(f"add_step {step}: {name}", value, shape))
+        for key, value in zip(("action", "reward", "obs"), checked, strict=True):
+            self._pending[key].append(value)
 
     def end_episode(self, terminated: bool, truncated: bool) -> None:
+        """Commit the live episode (it must have at least one step)."""
         if self._pending is None:
             raise RuntimeError("end_episode before start_episode")
-        p, self._pending = self._pending, None
-        act_shape = (0, self.meta.act_dim)
-        action = np.stack(p["action"]) if p["action"] else np.zeros(act_shape, np.float32)
+        if not self._pending["action"]:
+            raise DatasetError("end_episode: the episode has no step (T >= 1 required)")
+        p = self._pending
         self.add_episode(
-            np.stack(p["obs"]), action, np.array(p["reward"], np.float32), terminated, truncated
+            np.stack(p["obs"]), np.stack(p["action"]), np.stack(p["reward"]), terminated, truncated
         )
+        self._pending = None
 
     # ---- lifetime -------------------------------------------------------------------------
 
@@ -270,10 +410,12 @@ class DatasetWriter:
         if self._files is None:
             return
         self._pending = None
-        for f in self._files.values():
-            f.trim(self.counts.rows(f.spec.axis))
-            f.sync()
-        self._release()
+        try:
+            for f in self._files.values():
+                f.trim(self.counts.rows(f.spec.axis))
+                f.sync()
+        finally:
+            self._release()
 
     def _release(self) -> None:
         for f in (self._files or {}).values():
