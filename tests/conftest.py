@@ -10,6 +10,21 @@ def pytest_addoption(parser):
     parser.addoption("--slow", action="store_true", default=False, help="run slow tests too")
 
 
+def pytest_configure(config):
+    """Hypothesis profiles (dev dependency): few examples in the default tier, more under
+    --slow; derandomized and without an example database, so every run is the same."""
+    try:
+        from hypothesis import HealthCheck, settings
+    except ImportError:
+        return
+    common = dict(
+        deadline=None, derandomize=True, database=None, suppress_health_check=[HealthCheck.too_slow]
+    )
+    settings.register_profile("pia-default", max_examples=12, **common)
+    settings.register_profile("pia-slow", max_examples=200, **common)
+    settings.load_profile("pia-slow" if config.getoption("--slow") else "pia-default")
+
+
 def pytest_collection_modifyitems(config, items):
     if config.getoption("--slow"):
         return

@@ -36,12 +36,14 @@ def _stats(x: np.ndarray) -> dict[str, float]:
     }
 
 
-def summarize(path: Path) -> dict:
-    """The summary `data info` prints for one dataset, as a JSON-ready dict."""
+def summarize(path: Path, verify: bool = False) -> dict:
+    """The summary `data info` prints for one dataset, as a JSON-ready dict. verify: also
+    check every committed byte against the manifest's checksums (reads the whole dataset)."""
     from pia.store.dataset import Dataset
 
     ds = Dataset.open(path)
     t = ds.episodes
+    extra = {"verified": ds.verify()} if verify else {}
     return {
         "path": str(path),
         "meta": ds.meta.to_json(),
@@ -51,6 +53,7 @@ def summarize(path: Path) -> dict:
         "truncated": int(t.truncated.sum()),
         "return": _stats(t.ret),
         "length": _stats(t.length.astype(np.float64)),
+        **extra,
     }
 
 
@@ -61,7 +64,8 @@ def _fmt(s: dict[str, float]) -> str:
 
 
 def run_info(args) -> int:
-    summaries = [summarize(p) for p in _expand(args.paths)]
+    verify = getattr(args, "verify", False)
+    summaries = [summarize(p, verify) for p in _expand(args.paths)]
     if args.json:
         print(json.dumps(summaries, indent=1))
         return 0
@@ -82,6 +86,9 @@ def run_info(args) -> int:
         )
         print(f"  return: {_fmt(s['return'])}")
         print(f"  length: {_fmt(s['length'])}")
+        if "verified" in s:
+            ok = "all committed bytes match" if s["verified"] else "none (written before them)"
+            print(f"  checksums: {ok}")
     if len(summaries) > 1:
         tracks = sorted({s["meta"]["track_id"] for s in summaries})
         sources = sorted({s["meta"]["source_id"] for s in summaries})
@@ -105,4 +112,9 @@ def register(subparsers) -> None:
         help="dataset directory, or a folder of dataset directories",
     )
     info.add_argument("--json", action="store_true", help="print the summaries as JSON")
+    info.add_argument(
+        "--verify",
+        action="store_true",
+        help="read every committed byte and check it against the manifest's checksums",
+    )
     info.set_defaults(func=run_info)

@@ -261,7 +261,7 @@ def _check_episodes(path: Path, table: EpisodeTable, counts: Counts) -> None:
     """Episode boundaries must tile the obs and transition rows exactly."""
     n = table.length
     if (n < 1).any():
-        raise ValueError(
+        raise DatasetError(
             f"{path}: episode {int(np.argmax(n < 1))} has length {int(n[np.argmax(n < 1)])} < 1"
         )
     trans = np.concatenate([[0], np.cumsum(n)[:-1]]) if len(n) else n
@@ -271,12 +271,12 @@ def _check_episodes(path: Path, table: EpisodeTable, counts: Counts) -> None:
     ):
         bad = np.flatnonzero(got != want)
         if len(bad):
-            raise ValueError(
+            raise DatasetError(
                 f"{path}: {name}[{bad[0]}] = {got[bad[0]]}, boundaries imply "
                 f"{want[bad[0]]} ({len(bad)} episodes inconsistent)"
             )
     if int(n.sum()) != counts.transitions:
-        raise ValueError(
+        raise DatasetError(
             f"{path}: episode lengths sum to {int(n.sum())}, manifest commits "
             f"{counts.transitions} transitions"
         )

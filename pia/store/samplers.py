@@ -14,11 +14,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from pia.store.dataset import Dataset, DatasetView
-from pia.store.schema import check_mergeable
+from pia.store.schema import check_mergeable, is_int
 
 Source = Dataset | DatasetView
 
@@ -27,10 +28,41 @@ def _as_list(datasets) -> list[Source]:
     out = [datasets] if isinstance(datasets, Dataset | DatasetView) else list(datasets)
     if not out:
         raise ValueError("a sampler needs at least one dataset")
+    for src in out:
+        if not isinstance(src, Dataset | DatasetView):
+            raise TypeError(f"a sampler takes Datasets or DatasetViews, got {src!r:.80}")
+    _check_disjoint(out)
     return out
 
 
+def _check_disjoint(sources: list[Source]) -> None:
+    """No episode may be reachable through two sources: it would be drawn twice as often as
+    the others, silently (the union is meant as one buffer holding each episode once)."""
+    seen: dict[Path, np.ndarray] = {}
+    for src in sources:
+        base = src.base if isinstance(src, DatasetView) else src
+        key = base.path.resolve()
+        idx = src.episode_idx if isinstance(src, DatasetView) else np.arange(src.num_episodes)
+        if key in seen:
+            both = np.intersect1d(seen[key], idx)
+            if len(both):
+                raise ValueError(
+                    f"{base.path}: {len(both)} episodes are given to the sampler twice "
+                    f"(the same dataset, or overlapping views of it); list each once"
+                )
+            idx = np.union1d(seen[key], idx)
+        seen[key] = idx
+
+
+def _check_count(name: str, value) -> int:
+    if not is_int(value) or value < 1:
+        raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+    return int(value)
+
+
 def _vocab(given: list[str] | None, seen: list[str], kind: str) -> list[str]:
+    if isinstance(given, str):
+        raise ValueError(f"{kind} vocabulary must be a list of ids, got the string {given!r}")
     vocab = sorted(set(seen)) if given is None else list(given)
     if len(set(vocab)) != len(vocab):
         raise ValueError(f"{kind} vocabulary has duplicates: {vocab}")
@@ -112,8 +144,7 @@ class _Sampler:
         return self._index.total
 
     def _draw(self, rng: np.random.Generator, batch_size: int):
-        if batch_size < 1:
-            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        batch_size = _check_count("batch_size", batch_size)
         if self._index.total == 0:
             labels = [s.label for s in self.sources]
             raise ValueError(f"no episode with >= {self.span} transitions in {labels}")
@@ -150,8 +181,7 @@ class TransitionSampler(_Sampler):
     def __init__(
         self, datasets, n_step: int = 1, gamma: float = 0.99, track_vocab=None, source_vocab=None
     ):
-        if n_step < 1:
-            raise ValueError(f"n_step must be >= 1, got {n_step}")
+        n_step = _check_count("n_step", n_step)
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must be in [0, 1], got {gamma}")
         self.n_step, self.gamma, self.span = int(n_step), float(gamma), 1
@@ -193,8 +223,7 @@ class SequenceSampler(_Sampler):
     """
 
     def __init__(self, datasets, horizon: int, track_vocab=None, source_vocab=None):
-        if horizon < 1:
-            raise ValueError(f"horizon must be >= 1, got {horizon}")
+        horizon = _check_count("horizon", horizon)
         self.horizon = self.span = int(horizon)
         super().__init__(datasets, track_vocab, source_vocab)
 

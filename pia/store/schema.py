@@ -319,8 +319,8 @@ def read_npy_header(file: Path) -> tuple[np.dtype, tuple[int, ...], int]:
                 shape, fortran, dtype = np.lib.format.read_array_header_1_0(f)
             else:
                 shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
-        except (ValueError, OSError, SyntaxError) as err:
-            raise DatasetError(f"{file}: not a valid .npy file ({err})") from None
+        except Exception as err:  # numpy's parser raises ValueError, SyntaxError, TokenError...
+            raise DatasetError(f"{file}: not a valid .npy file ({err!r:.200})") from None
         offset = f.tell()
     if fortran or dtype.hasobject:
         raise DatasetError(f"{file}: fortran-order or object arrays are not allowed")

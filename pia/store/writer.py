@@ -112,7 +112,8 @@ def _as_rows(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
         )
     if arr.shape != shape:
         raise DatasetError(f"{name}: shape {arr.shape}, expected {shape}")
-    out = np.array(arr, dtype=np.float32, order="C")
+    with np.errstate(over="ignore"):  # overflow is reported below, naming the value
+        out = np.array(arr, dtype=np.float32, order="C")
     bad = ~np.isfinite(out)
     if bad.any():
         first = tuple(int(i) for i in np.argwhere(bad)[0])
