@@ -21,7 +21,7 @@ def pytest_configure(config):
         deadline=None, derandomize=True, database=None, suppress_health_check=[HealthCheck.too_slow]
     )
     settings.register_profile("pia-default", max_examples=12, **common)
-    settings.register_profile("pia-slow", max_examples=200, **common)
+    settings.register_profile("pia-slow", max_examples=500, **common)
     settings.load_profile("pia-slow" if config.getoption("--slow") else "pia-default")
 
 

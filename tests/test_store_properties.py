@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import given  # noqa: E402
+from hypothesis import event, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from test_store_helpers import episode, meta  # noqa: E402
 
@@ -107,6 +107,7 @@ def check(path: Path, committed: list[tuple], damaged: bool) -> bool:
         ds = Dataset.open(path, verify=True)
     except DatasetError as err:
         assert str(path) in str(err), f"error does not name the dataset: {err}"
+        event(f"open refused: {type(err).__name__}")
         return True
     assert not damaged, "damage detected earlier is no longer detected: it was laundered"
     assert ds.num_episodes == len(committed)
@@ -173,8 +174,10 @@ def run_session(path, s, committed, number, chunks) -> tuple[list[tuple], int, b
         assert w is None, f"a valid append failed: {err}"
         assert str(path) in str(err)
         assert before is None or snapshot(path) == before
+        event("writer refused")
         return committed, number, True
     except Crash:
+        event("crash in " + ("open" if w is None else "append" if pending else "close"))
         if w is not None and w._files is not None:
             w._release()  # the process is gone: its fds close, nothing is trimmed
         if pending is not None and path.is_dir():
@@ -187,6 +190,8 @@ def run_session(path, s, committed, number, chunks) -> tuple[list[tuple], int, b
     return committed, number, False
 
 
+# Examples are cheap (~30-100 ms): at least 60 even in the default tier.
+@settings(max_examples=max(60, settings.default.max_examples))
 @given(
     chunk_t=st.integers(1, 40),
     chunk_e=st.integers(1, 5),
@@ -201,6 +206,7 @@ def test_committed_episodes_survive_crashes_or_damage_is_named(
     committed: list[tuple] = []
     number, damaged = 0, False
     for step in steps:
+        had_episodes = bool(committed)
         if "kind" in step:
             if path.is_dir():
                 apply_damage(path, step)
@@ -214,10 +220,46 @@ def test_committed_episodes_survive_crashes_or_damage_is_named(
                     or check(path, committed, damaged)
                 ), "the writer refused a dataset the reader accepts"
         # With nothing committed there is nothing to launder: a writer may recreate the files.
-        damaged = damaged and bool(committed)
+        damaged = damaged and had_episodes
         if (path / "manifest.json").is_file():
             damaged = check(path, committed, damaged)
         elif committed:
             damaged = True  # the manifest is gone: nothing can be read (opening says so)
             with pytest.raises(FileNotFoundError, match=str(path)):
                 Dataset.open(path)
+
+
+@settings(max_examples=max(25, settings.default.max_examples))
+@given(
+    lengths=st.lists(st.integers(1, 20), min_size=1, max_size=5),
+    block=st.sampled_from([1, 7, 64, 1 << 22]),
+    name=st.sampled_from(FILES[1:-1]),
+    where=st.floats(0.0, 1.0, exclude_max=True),
+    bit=st.integers(0, 7),
+    more=st.lists(st.integers(1, 10), max_size=2),
+)
+def test_any_bit_flip_in_committed_bytes_stays_detected(
+    tmp_path_factory, lengths, block, name, where, bit, more
+):
+    """The checksum guarantee, exactly: a flip of any bit of any committed data byte of any
+    field is found by `verify` (by every open for the episode tables), and still after a
+    writer appended (a writer that re-derived checksums from the files would launder it)."""
+    path = tmp_path_factory.mktemp("flip") / "d"
+    with DatasetWriter(path, meta(), durable=False, checksum_block_bytes=block) as w:
+        for i, n in enumerate(lengths):
+            w.add_episode(*episode(0, i, n, 1), terminated=False, truncated=True)
+    file = path / name
+    data = bytearray(file.read_bytes())
+    offset = 128 + int((len(data) - 128) * where)  # after close: exactly the committed bytes
+    data[offset] ^= 1 << bit
+    file.write_bytes(bytes(data))
+    for step in ["open", *(["append"] if more else [])]:
+        if step == "append":
+            try:
+                with DatasetWriter(path, meta(), durable=False) as w:
+                    for i, n in enumerate(more):
+                        w.add_episode(*episode(1, i, n, 1), terminated=True, truncated=False)
+            except DatasetError as err:
+                assert name in str(err)
+        with pytest.raises(DatasetError, match=name):
+            Dataset.open(path, verify=True)

@@ -261,9 +261,8 @@ def _check_episodes(path: Path, table: EpisodeTable, counts: Counts) -> None:
     """Episode boundaries must tile the obs and transition rows exactly."""
     n = table.length
     if (n < 1).any():
-        raise DatasetError(
-            f"{path}: episode {int(np.argmax(n < 1))} has length {int(n[np.argmax(n < 1)])} < 1"
-        )
+        i = int(np.argmax(n < 1))
+        raise DatasetError(f"{path / 'episode_length.npy'}: episode {i} has length {n[i]} < 1")
     trans = np.concatenate([[0], np.cumsum(n)[:-1]]) if len(n) else n
     for name, got, want in (
         ("episode_trans_start", table.trans_start, trans),
@@ -272,13 +271,13 @@ def _check_episodes(path: Path, table: EpisodeTable, counts: Counts) -> None:
         bad = np.flatnonzero(got != want)
         if len(bad):
             raise DatasetError(
-                f"{path}: {name}[{bad[0]}] = {got[bad[0]]}, boundaries imply "
+                f"{path / (name + '.npy')}: {name}[{bad[0]}] = {got[bad[0]]}, boundaries imply "
                 f"{want[bad[0]]} ({len(bad)} episodes inconsistent)"
             )
     if int(n.sum()) != counts.transitions:
         raise DatasetError(
-            f"{path}: episode lengths sum to {int(n.sum())}, manifest commits "
-            f"{counts.transitions} transitions"
+            f"{path / 'episode_length.npy'}: episode lengths sum to {int(n.sum())}, manifest "
+            f"commits {counts.transitions} transitions"
         )
 
 
