@@ -84,10 +84,21 @@ def inspect(path: Path) -> Inspection:
             raise DatasetError(f"{ff.file}: holds bytes other than 0 and 1 (not booleans)")
         cols[attr] = np.frombuffer(raw[name], ff.spec.dtype).copy()
     table = EpisodeTable(**cols)
-    _check_episodes(path, table, m.counts)  # first: its message says more than a checksum's
-    if m.checksums is not None:
-        for name, data in raw.items():
-            verify_blocks(files[name], m.checksums.blocks[name], m.checksums.block_bytes, data)
+
+    def verify_tables() -> None:
+        if m.checksums is not None:
+            for name, data in raw.items():
+                verify_blocks(files[name], m.checksums.blocks[name], m.checksums.block_bytes, data)
+
+    try:
+        _check_episodes(path, table, m.counts)
+    except DatasetError as bad:  # name the damaged file, and what its damage implies
+        try:
+            verify_tables()
+        except DatasetError as crc:
+            raise DatasetError(f"{crc}; so {bad}") from None
+        raise
+    verify_tables()
     return Inspection(m, files, table)
 
 
