@@ -113,9 +113,8 @@ def load_agent(path, run: RunDir, cfg: RunConfig, keys: tuple = RESUME_KEYS):
 
 def pretrain(run: RunDir, cfg: RunConfig) -> dict:
     """Run N_pre updates on batches from B_offline (Algorithm 1 lines 8-11)."""
-    from pia.tdmpc2 import agent
-
     from pia.pipeline.probes import build_probes, probe_log
+    from pia.tdmpc2 import agent
 
     tcfg = agent_config(cfg)
     sampler = sequence_sampler(open_offline(run, cfg.seed), cfg, tcfg.horizon)
