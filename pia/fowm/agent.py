@@ -24,7 +24,7 @@ import optax
 from pia import checkpoint
 from pia.fowm import losses, model
 from pia.fowm.config import FOWMConfig
-from pia.fowm.planner import PlanOutput, plan_key
+from pia.fowm.planner import PlanOutput, draw_noise_batch, plan
 
 TRACES = {"update": 0, "update_many": 0, "policy": 0}
 """Times the jitted entry points were traced (one compilation per configuration, tested)."""
@@ -296,7 +296,8 @@ def act(
     prev_mean = _finite("prev_mean", prev_mean, (E, cfg.horizon, act_dim))
     is_first = np.asarray(is_first, bool).reshape(E)
     key, k_plan = jax.random.split(state.key)
-    out = plan_key(state.params, cfg, obs, task, prev_mean, is_first, jnp.float32(explore), k_plan)
+    noise = draw_noise_batch(k_plan, cfg, E, act_dim)
+    out = plan(state.params, cfg, obs, task, prev_mean, is_first, jnp.float32(explore), noise)
     return state._replace(key=key), out
 
 

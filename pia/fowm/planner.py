@@ -177,12 +177,10 @@ plan = jax.jit(_plan, static_argnames="cfg")
 explore () float32 (1: exploration noise, 0: evaluation), noise PlanNoise (E, ...))."""
 
 
-def _plan_key(params, cfg, obs, task, prev_mean, is_first, explore, key) -> PlanOutput:
-    act_dim = prev_mean.shape[-1]
-    keys = jax.random.split(key, obs.shape[0])
-    noise = jax.vmap(lambda k: draw_noise(k, cfg, act_dim))(keys)
-    return _plan(params, cfg, obs, task, prev_mean, is_first, explore, noise)
+def _draw_noise_batch(key, cfg, num_envs: int, act_dim: int) -> PlanNoise:
+    return jax.vmap(lambda k: draw_noise(k, cfg, act_dim))(jax.random.split(key, num_envs))
 
 
-plan_key = jax.jit(_plan_key, static_argnames="cfg")
-"""As `plan`, with the noise drawn from `key` inside the same compiled call."""
+draw_noise_batch = jax.jit(_draw_noise_batch, static_argnames=("cfg", "num_envs", "act_dim"))
+"""draw_noise_batch(key, cfg, num_envs, act_dim) -> PlanNoise with a leading (E,) axis: one
+independent draw per env (the key is split E ways)."""
