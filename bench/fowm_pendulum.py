@@ -78,6 +78,7 @@ def main() -> None:
     ap.add_argument("--per-call", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default="")
+    ap.add_argument("--png", default="", help="learning-curve figure (needs matplotlib)")
     args = ap.parse_args()
     cfg = config.preset(
         args.preset,
@@ -141,6 +142,42 @@ def main() -> None:
         record({**row, **m})
     if args.json:
         Path(args.json).write_text(json.dumps(log, indent=2))
+    if args.png:
+        plot(log, args.png)
+
+
+TDMPC2_REFERENCE = [(1000, -282), (2000, -134), (3000, -198), (4000, -99), (5000, -99), (6000, -98)]
+"""pia.tdmpc2 on Pendulum-v1 from scratch (reference/tdmpc2.md, Evidence): (env steps, eval)."""
+
+
+def plot(log: dict, path: str) -> None:
+    """Eval return against online env steps (0 = after offline pretraining)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in log["rows"] if "eval/return_mean" in r]
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(
+        [r["env_steps"] for r in rows],
+        [r["eval/return_mean"] for r in rows],
+        marker="o",
+        label="FOWM: offline pretrain, then online finetune",
+    )
+    ax.plot(
+        *zip(*TDMPC2_REFERENCE, strict=True),
+        marker="s",
+        ls="--",
+        label="pia.tdmpc2 from scratch (reference/tdmpc2.md)",
+    )
+    ax.axhline(log["dataset_return_mean"], color="k", ls=":", label="dataset mean")
+    ax.set_xlabel("online env steps")
+    ax.set_ylabel("eval return (10 fixed starts)")
+    ax.set_title("FOWM on Pendulum-v1")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
 
 
 if __name__ == "__main__":

@@ -134,6 +134,7 @@ def main() -> None:
     ap.add_argument("--eval-every", type=int, default=2500)
     ap.add_argument("--gamma", type=float, default=0.99)
     ap.add_argument("--json", default="")
+    ap.add_argument("--png", default="", help="learning-curve figure (needs matplotlib)")
     args = ap.parse_args()
     ds, returns = open_dataset(args.data, args.sac_steps)
     summary = {
@@ -157,6 +158,34 @@ def main() -> None:
     print(json.dumps({k: v for k, v in summary.items() if k != "curves"}, indent=2))
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2))
+    if args.png:
+        plot(summary, args.png)
+
+
+def plot(summary: dict, path: str) -> None:
+    """Eval return against updates per seed, with the dataset's returns as lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for seed, curve in summary["curves"].items():
+        ax.plot(
+            [r["updates"] for r in curve],
+            [r["eval/return_mean"] for r in curve],
+            marker="o",
+            label=f"IQL seed {seed}",
+        )
+    d = summary["dataset"]
+    ax.axhline(d["behaviour_return_mean"], color="k", ls="--", label="dataset mean (behaviour)")
+    ax.axhline(d["last10_return_mean"], color="grey", ls=":", label="dataset, last 10 episodes")
+    ax.set_xlabel("offline updates")
+    ax.set_ylabel("eval return (10 fixed starts)")
+    ax.set_title("IQL offline on a Pendulum-v1 SAC-log dataset")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
 
 
 if __name__ == "__main__":
