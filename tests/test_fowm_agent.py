@@ -137,23 +137,29 @@ def test_update_targets_and_polyak_schedule():
     s1, m = agent.update(s, CFG, b)
 
     @jax.jit
-    def by_hand(s, b):  # TD target (online encoder and V) and the step-0 consistency term
+    def by_hand(s, b):  # TD target (online encoder and V), consistency loss
         obs = jnp.swapaxes(b["obs"], 0, 1)
         task = jnp.zeros((CFG.batch_size, 0))
         next_v = model.V(s.params, model.encode(s.params, obs[1:], task), task)
         done = jnp.swapaxes(b["terminated"], 0, 1)
         td = jnp.swapaxes(b["reward"], 0, 1) + CFG.discount * (1 - done) * next_v
-        z1 = model.next(s.params, model.encode(s.params, obs[0], task), b["action"][:, 0], task)
-        with_target = jnp.mean((z1 - model.encode(s.target, obs[1], task)) ** 2)
-        with_online = jnp.mean((z1 - model.encode(s.params, obs[1], task)) ** 2)
-        return jnp.mean(td), with_target, with_online
+        acts = jnp.swapaxes(b["action"], 0, 1)
+
+        def cons(encoder_params):  # mean_b sum_t rho^t mean_L (z_{t+1} - h(o_{t+1}))^2
+            z, total = model.encode(s.params, obs[0], task), 0.0
+            for t in range(H):
+                z = model.next(s.params, z, acts[t], task)
+                err = jnp.mean((z - model.encode(encoder_params, obs[t + 1], task)) ** 2, -1)
+                total = total + CFG.rho**t * err
+            return jnp.mean(total)
+
+        return jnp.mean(td), cons(s.target), cons(s.params)
 
     td_mean, with_target, with_online = by_hand(s, b)
     np.testing.assert_allclose(m["fowm/td_target_mean"], td_mean, rtol=1e-5, atol=1e-6)
-    # the consistency loss (sum over t of rho^t terms) includes the t = 0 term computed
-    # against the *target* encoder; with the online one it would be another number
-    assert float(m["fowm/consistency_loss"]) >= float(with_target) - 1e-6
-    assert not np.isclose(float(with_target), float(with_online))
+    # the consistency target is the *target* encoder (made different from the online one)
+    np.testing.assert_allclose(m["fowm/consistency_loss"], with_target, rtol=1e-5)
+    assert not np.isclose(float(with_target), float(with_online), rtol=1e-3)
     # step 0 -> Polyak (0 % 2 == 0); step 1 -> none; step 2 -> Polyak
     online = {"encoder": s1.params["encoder"], "q": s1.params["q"]}
     want = jax.tree_util.tree_map(lambda t, o: t + CFG.tau * (o - t), s.target, online)
