@@ -159,21 +159,28 @@ def plot(log: dict, path: str) -> None:
 
     rows = [r for r in log["rows"] if "eval/return_mean" in r]
     fig, ax = plt.subplots(figsize=(6, 3.5))
+    steps = [r["env_steps"] for r in rows]
     ax.plot(
-        [r["env_steps"] for r in rows],
+        steps,
         [r["eval/return_mean"] for r in rows],
         marker="o",
-        label="FOWM: offline pretrain, then online finetune",
+        label="FOWM, 10 starts (offline pretrain at 0, then online)",
+    )
+    ax.plot(
+        steps,
+        [float(np.mean(r["eval/returns"][:5])) for r in rows],
+        marker="^",
+        label="FOWM, the 5 starts of the TD-MPC2 evaluation",
     )
     ax.plot(
         *zip(*TDMPC2_REFERENCE, strict=True),
         marker="s",
         ls="--",
-        label="pia.tdmpc2 from scratch (reference/tdmpc2.md)",
+        label="pia.tdmpc2 from scratch, 5 starts (reference/tdmpc2.md)",
     )
     ax.axhline(log["dataset_return_mean"], color="k", ls=":", label="dataset mean")
     ax.set_xlabel("online env steps")
-    ax.set_ylabel("eval return (10 fixed starts)")
+    ax.set_ylabel("eval return (deterministic planner)")
     ax.set_title("FOWM on Pendulum-v1")
     ax.legend(fontsize=7)
     fig.tight_layout()
