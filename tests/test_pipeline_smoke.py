@@ -59,7 +59,8 @@ def test_smoke_pipeline_end_to_end_and_resume(tmp_path, monkeypatch):
 
     assert cli.main(["pretrain", *args]) == 0
     steps = [m["step"] for m in _lines(run_dir, "pretrain")]
-    assert steps == [10, 20, 30, 40], steps  # resumed at 20: nothing redone, nothing skipped
+    # step 0: the probes of the initial agent; resumed at 20: nothing redone, nothing skipped
+    assert steps == [0, 10, 20, 30, 40], steps
     monkeypatch.setattr(finetune_mod, "run_episode", interrupted_episode)
     with pytest.raises(KeyboardInterrupt):
         cli.main(["finetune", *args])
@@ -69,7 +70,7 @@ def test_smoke_pipeline_end_to_end_and_resume(tmp_path, monkeypatch):
     # `run` resumes: stages A and B are complete, C continues at episode 1, then the report.
     assert cli.main(["run", *args]) == 0
     assert (run_dir / "episodes" / "finetune-0000.json").read_text() == first
-    assert [m["step"] for m in _lines(run_dir, "pretrain")] == [10, 20, 30, 40]
+    assert [m["step"] for m in _lines(run_dir, "pretrain")] == [0, 10, 20, 30, 40]
     summaries = sorted((run_dir / "episodes").glob("finetune-*.json"))
     assert len(summaries) == 2
     from pia.store import Dataset
@@ -96,6 +97,15 @@ def test_smoke_pipeline_end_to_end_and_resume(tmp_path, monkeypatch):
     for stage in ("pretrain", "finetune"):
         keys = {k for line in _lines(run_dir, stage) for k in line}
         assert "train/wm_loss" in keys and not any(k.count("/") > 1 for k in keys), keys
+    # issue 14's diagnostics: probes at every pretraining log line and after each episode's
+    # updates, prior saturation in the update metrics, the resolved agent config on disk
+    probe_keys = {"probe/rest_q_straight", "probe/rest_straight_margin", "probe/data_q_spread"}
+    for line in _lines(run_dir, "pretrain"):
+        assert probe_keys <= set(line), line
+    assert any(probe_keys <= set(line) for line in _lines(run_dir, "finetune"))
+    assert any("train/pi_saturation_a0" in line for line in _lines(run_dir, "finetune"))
+    ckpt = json.loads((run_dir / "checkpoints" / "pretrained.json").read_text())
+    assert json.loads((run_dir / "agent.json").read_text()) == ckpt["config"]
     # each checkpoint records what it was made from (checked when a stage resumes)
     for name in ("pretrained", "finetune-latest"):
         meta = json.loads((run_dir / "checkpoints" / f"{name}.json").read_text())
