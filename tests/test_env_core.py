@@ -227,7 +227,7 @@ def test_moving_car_is_not_low_speed_and_truncates_at_time_limit():
 
 
 def test_green_surface_gains_grip_per_lap():
-    core = core_on_circle(v=40.0, surface="green")
+    core = core_on_circle(v=40.0, surface="green", green_lap_gain=1.0)  # 1 % per lap
     core.reset()
     assert core.grip()[0] == pytest.approx(0.94)
     for _ in range(int(2 * 2 * np.pi * R_M / 40.0 / CONTROL_DT_S) + 2):

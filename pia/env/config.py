@@ -28,9 +28,11 @@ class EnvConfig:
 
     surface: str = "optimal"
     """'optimal' | 'green' | 'dusty': grip multiplier 1.00 / 0.94 / 0.86 (Appendix B.2)."""
-    green_gain_per_lap: float = 0.01
-    """Green surface: grip gained per start-line crossing, up to 1.00 (our rule for B.2's
-    'grip gradually increases as more laps are driven')."""
+    green_lap_gain: float = 132.0
+    """Green surface: start-line crossings per +1 % of grip, up to 1.00 (Assetto Corsa's
+    dynamic-track LAP_GAIN, "laps driven per 1 % of grip", of its green-like server preset;
+    B.2's "grip gradually increases as more laps are driven"). The laps count over the whole
+    session: they carry across episode resets (reference/env.md, Surfaces)."""
     reward_alpha_per_m: float = 1.0 / 12.0
     """alpha in r = v_kmh (1 - alpha |d|) / 300 (ACGym get_reward; Appendix B.3), 1/m."""
     low_speed_rule: str = "paper"
@@ -66,7 +68,7 @@ class EnvConfig:
             if isinstance(value, bool) or not isinstance(value, int | np.integer):
                 raise ValueError(f"{name} must be an int, got {value!r}")
         for name in (
-            "green_gain_per_lap", "reward_alpha_per_m", "low_speed_grace_s", "track_width_m",
+            "green_lap_gain", "reward_alpha_per_m", "low_speed_grace_s", "track_width_m",
             "mixed_line_prob",
         ):  # fmt: skip
             value = getattr(self, name)
@@ -74,6 +76,8 @@ class EnvConfig:
                 raise ValueError(f"{name} must be a number, got {value!r}")
             if not np.isfinite(value) or value < 0.0:
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if not self.green_lap_gain > 0.0:
+            raise ValueError(f"green_lap_gain must be > 0, got {self.green_lap_gain!r}")
         if not self.track_width_m > 0.0:
             raise ValueError(f"track_width_m must be > 0, got {self.track_width_m!r}")
         if not isinstance(self.actions, ActionConfig):

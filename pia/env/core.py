@@ -31,6 +31,9 @@ of wheel reach (Table 3 l_f, track width) + 1.17 m for border-width changes alon
 MAX_LAPS = 128
 """Lap-time slots kept per car (600 s episodes of >= 5 s laps); count and best go beyond."""
 
+_SESSION_FIELDS = ("session_laps",)
+"""CarState fields that `reset` keeps: the session's (the track's), not the episode's."""
+
 
 class ResetNeeded(gymnasium.error.ResetNeeded, RuntimeError):
     """step() (or render()) called before reset(), or after the episode ended (gymnasium's
@@ -103,7 +106,8 @@ class CarState:
     next_line_m: np.ndarray  # (N,)
     timing: np.ndarray  # (N,) bool
     lap_start_s: np.ndarray  # (N,)
-    crossings: np.ndarray  # (N,) int, start-line crossings (green-surface rubbering)
+    crossings: np.ndarray  # (N,) int, start-line crossings this episode
+    session_laps: np.ndarray  # (N,) int, crossings this session (green rubbering; kept by reset)
     lap_count: np.ndarray  # (N,) int, timed laps completed
     lap_times_s: np.ndarray  # (N, MAX_LAPS) NaN-padded
     best_lap_s: np.ndarray  # (N,) NaN until a lap
@@ -180,7 +184,8 @@ class RacingCore:
             steps=np.zeros(n, dtype=np.int64),
             s_m=z.copy(), su_m=z.copy(), su_start_m=z.copy(), next_line_m=z.copy(),
             timing=np.zeros(n, dtype=bool), lap_start_s=z.copy(),
-            crossings=np.zeros(n, dtype=np.int64), lap_count=np.zeros(n, dtype=np.int64),
+            crossings=np.zeros(n, dtype=np.int64), session_laps=np.zeros(n, dtype=np.int64),
+            lap_count=np.zeros(n, dtype=np.int64),
             lap_times_s=np.full((n, MAX_LAPS), np.nan), best_lap_s=np.full(n, np.nan),
             low_count=np.zeros(n, dtype=np.int64), low_armed=np.zeros(n, dtype=bool),
             distance_m=z.copy(), ret=z.copy(), reason=np.zeros(n, dtype=np.int64),
@@ -249,6 +254,8 @@ class RacingCore:
         st, fresh = self.state, self._empty_state()
         xy, yaw, speed, on_line = self.start_poses(idx)
         for name in vars(fresh):
+            if name in _SESSION_FIELDS:  # the track's state, not the car's
+                continue
             value = getattr(fresh, name)
             if isinstance(value, np.ndarray):
                 getattr(st, name)[idx] = value[idx]
@@ -267,12 +274,27 @@ class RacingCore:
 
     # -- step ----------------------------------------------------------------------------
     def grip(self) -> np.ndarray:
-        """Surface grip multiplier (N,) (Appendix B.2): green gains `green_gain_per_lap` per
-        start-line crossing, up to 1.00."""
+        """Surface grip multiplier (N,) (Appendix B.2): green gains 1 % per `green_lap_gain`
+        start-line crossings of the session (AC's LAP_GAIN), up to 1.00."""
         base = np.full(self.n, self.cfg.base_grip)
         if self.cfg.surface == "green":
-            base = np.minimum(1.0, base + self.cfg.green_gain_per_lap * self.state.crossings)
+            gained = 0.01 * self.state.session_laps / self.cfg.green_lap_gain
+            base = np.minimum(1.0, base + gained)
         return base
+
+    def session_laps(self) -> np.ndarray:
+        """Start-line crossings of each car's session (N,) int: the green surface's rubber,
+        which outlives episode resets (in Assetto Corsa the dynamic track belongs to the
+        server session, not to the car). A copy; `restore_session` sets it."""
+        return self.state.session_laps.copy()
+
+    def restore_session(self, laps) -> None:
+        """Set the session's crossings (N,) (or a scalar for all cars), e.g. when a
+        finetuning run resumes; ValueError for negative or non-integer counts."""
+        value = np.broadcast_to(np.asarray(laps), (self.n,))
+        if value.dtype.kind not in "iu" or (value < 0).any():
+            raise ValueError(f"session laps must be integers >= 0, got {laps!r}")
+        self.state.session_laps[:] = value
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Advance all live cars; returns obs (N, 125), reward (N,), terminated (N,),
@@ -310,6 +332,7 @@ class RacingCore:
         )  # fmt: skip
         st.next_line_m[idx], st.timing[idx], st.lap_start_s[idx] = nl, timing, lap_start
         st.crossings[idx] += crossed
+        st.session_laps[idx] += crossed
         done_lap = ~np.isnan(lap_time)
         for j in np.flatnonzero(done_lap):  # a lap ends every few hundred steps: cheap
             i = rows[j]
@@ -439,6 +462,7 @@ class RacingCore:
             "episode_steps": int(st.steps[i]),
             "wheels_out": int(st.wheels_out[i]),
             "grip": float(self.grip()[i]),
+            "session_laps": int(st.session_laps[i]),
         }
 
     def batch_info(self) -> dict[str, np.ndarray]:
@@ -456,4 +480,5 @@ class RacingCore:
             "episode_steps": st.steps.copy(),
             "wheels_out": st.wheels_out.copy(),
             "grip": self.grip(),
+            "session_laps": st.session_laps.copy(),
         }

@@ -4,6 +4,9 @@ Per episode: drive with the planner (no updates while the episode runs, Section 
 the episode to B_online, then do `updates_per_step * episode_length` updates on batches
 mixed 50/50 from B_offline and B_online (Algorithm 1 lines 13-24), then checkpoint.
 
+The green surface's grip belongs to the session: it carries from episode to episode, and
+each summary records the session's crossings, from which a resumed run restores it.
+
 Crash consistency: the episode summary (RUN/episodes/finetune-K.json) is written before the
 episode is committed to B_online, and the checkpoint records how many episodes its updates
 include. A rerun after a crash re-collects an episode that was not committed, or does the
@@ -168,6 +171,7 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
                     else 0
                 )
                 if committed <= k:  # collect episode k (again, if a crash lost it)
+                    env.core.restore_session(session_laps(run, k, f.surface))
                     state, trans, summary = run_episode(
                         env,
                         state,
@@ -205,6 +209,28 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
         writer.close()
         env.close()
     return {"episodes": f.episodes, "wall_s": time.perf_counter() - t0}
+
+
+def session_laps(run: RunDir, k: int, surface: str) -> int:
+    """Start-line crossings of the finetuning session before episode k: the green surface's
+    grip state, which carries across the run's episodes as Assetto Corsa's dynamic track
+    does across a session (reference/env.md, Surfaces). Saved in each episode's summary
+    (`session_laps`, after the episode), so a resumed run continues with the grip it had.
+    Summaries written before this state existed have none: 0 unless the surface is green,
+    whose grip it sets (then the summary is refused)."""
+    if k == 0:
+        return 0
+    path = _episode_path(run, k - 1)
+    summary = run.read_json(path)
+    laps = summary.get("session_laps")
+    if laps is None and surface != "green":
+        return 0
+    if isinstance(laps, bool) or not isinstance(laps, int) or laps < 0:
+        raise ValueError(
+            f"{path}: 'session_laps' must be an integer >= 0, got {laps!r}; the summary is "
+            "damaged or older than the session grip state: restore it, or use a new --run-dir"
+        )
+    return laps
 
 
 def _check_online(path: Path, episodes_done: int, source: Path) -> None:
