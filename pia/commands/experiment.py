@@ -1,0 +1,99 @@
+"""`cli.py experiment NAME`: run one of the paper's experiments (pia.experiments.definitions)
+as resumable cells under an experiment root, then write its tables and plots. Rerunning the
+same command continues where it stopped; `--status` only reports."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from pia.experiments.aggregate import aggregate
+    from pia.experiments.definitions import EXPERIMENTS
+    from pia.experiments.plan import make_plan, plan_json
+    from pia.experiments.runner import format_status, run_sequential, status
+    from pia.pipeline.rundir import write_json_atomic
+
+    if args.name not in EXPERIMENTS:
+        raise ValueError(f"experiment {args.name!r}: choose one of {sorted(EXPERIMENTS)}")
+    exp = EXPERIMENTS[args.name]
+    if args.attempts < 1:
+        raise ValueError(f"--attempts {args.attempts}: must be >= 1")
+    preset = args.preset or exp.preset
+    root = Path(args.root or f"runs/experiments-{preset}")
+    if root.exists() and not root.is_dir():
+        raise ValueError(f"--root {root} is a file, not a directory")
+    plan = make_plan(
+        exp, root, preset=preset, seeds=args.seeds, methods=tuple(args.methods or ()),
+        gpus_per_cell=args.gpus_per_cell, cpus_per_cell=args.cpus_per_cell,
+        skip_unavailable=args.skip_unavailable,
+    )  # fmt: skip
+    if args.status:
+        print(format_status(plan, status(plan)))
+        return 0
+    if not args.report_only:
+        if args.executor == "ray":
+            from pia.experiments.ray_executor import connect
+
+            connect(args.ray_address)  # a missing Ray or cluster is reported before any work
+        write_json_atomic(plan.root / f"experiment-{exp.name}.json", plan_json(plan))
+        print(format_status(plan, status(plan)))
+        if args.executor == "ray":
+            from pia.experiments.ray_executor import run_ray
+
+            result = run_ray(plan, attempts=args.attempts, address=args.ray_address)
+        else:
+            result = run_sequential(plan, attempts=args.attempts)
+    else:
+        result = {"done": [], "failed": {}, "blocked": {}}
+    tables = aggregate(plan)
+    files = list(tables["files"])
+    if not args.no_plots:
+        try:
+            from pia.experiments.plots import plot
+
+            files += plot(plan, tables["rows"])
+        except ImportError:
+            print("matplotlib is not installed: tables only (pip install 'pia[plot]')")
+    print((plan.root / "tables" / exp.name / f"{exp.name}.md").read_text())
+    print("artefacts:", *files, sep="\n  ")
+    print(format_status(plan, status(plan)))
+    if result["failed"] or result["blocked"]:
+        print(json.dumps({"failed": result["failed"], "blocked": result["blocked"]}, indent=2))
+        print("some cells failed: rerun the same command to retry them")
+        return 1
+    return 0
+
+
+def register(subparsers) -> None:
+    text = "run a paper experiment (Tables 1-14) as resumable cells, then tables and plots"
+    p = subparsers.add_parser("experiment", help=text, description=text)
+    p.add_argument("name", help="rq1 | surfaces | scaling | synthetic | ablations | fraction "
+                   "| simplified | sac-ode | tiny")  # fmt: skip
+    p.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 (default: the "
+                   "experiment's, 3 as in the paper)")  # fmt: skip
+    p.add_argument("--preset", default=None, help="run preset of every cell (default: the "
+                   "experiment's)")  # fmt: skip
+    p.add_argument("--methods", nargs="*", default=None, help="only the rows of these methods")
+    p.add_argument(
+        "--skip-unavailable",
+        action="store_true",
+        help="leave out rows that cannot run yet (with a note) instead of stopping",
+    )
+    p.add_argument("--status", action="store_true", help="report cells done / running / "
+                   "failed / left and an ETA; run nothing")  # fmt: skip
+    p.add_argument("--report-only", action="store_true", help="tables and plots of the "
+                   "finished cells; run nothing")  # fmt: skip
+    p.add_argument("--executor", choices=("sequential", "ray"), default="sequential")
+    p.add_argument("--ray-address", default=None, help="Ray cluster (default: $RAY_ADDRESS, "
+                   "else a local Ray)")  # fmt: skip
+    p.add_argument("--root", default=None, help="experiment root (default: "
+                   "runs/experiments-PRESET; cells of all experiments share it)")  # fmt: skip
+    p.add_argument("--attempts", type=int, default=2, help="tries per cell before it is "
+                   "reported failed")  # fmt: skip
+    p.add_argument("--cpus-per-cell", type=float, default=1.0, help="Ray CPUs per run cell")
+    p.add_argument("--gpus-per-cell", type=float, default=0.0, help="Ray GPUs per run cell")
+    p.add_argument("--no-plots", action="store_true", help="tables only")
+    p.set_defaults(func=cmd_experiment)

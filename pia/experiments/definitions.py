@@ -1,0 +1,175 @@
+"""The paper's experiments as data: one `Experiment` per table, in the paper's vocabulary.
+
+An experiment is rows (the table's models: a method, its offline data, extra flags), tasks
+(held-out track and surface, each standing for one of the paper's tasks), seeds and a run
+preset. Data names the paper's splits: target-simulator (AC's role) datasets of a training
+split ('1T' ... '12T') and ODE datasets of splits ('Test': the held-out tracks, Sec. 4.2).
+Built-in tasks use the built-in splits (pia.track.BUILTIN_SPLITS: the oval for IND, redwood
+for RBR, sequoia for SIL); 'paper' tasks use the real circuits by paper code and need
+$PIA_TRACKS_DIR (pia.track.SPLITS). A row that needs code that does not exist yet carries
+`unavailable` (the reason), and a plan that includes it stops before any work.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+from pia.experiments.methods import METHODS
+
+
+@dataclass(frozen=True)
+class Data:
+    """The offline buffer of a row, by split names."""
+
+    sim: str = "6T"
+    """Training split (or '+'-joined splits or track names) with target-simulator datasets
+    ('' for none; the paper: 6T, Sec. 4.2)."""
+    ode: str = "Test"
+    """'+'-joined splits or track names with ODE datasets ('' for none; 'Test': the held-out
+    tracks)."""
+    ode_fraction: float = 1.0
+    """Share of each ODE dataset's episodes in the buffer (Appendix F.7)."""
+    ode_dynamics: str = "ode"
+    """'ode' or 'ode_simplified' (Appendix F.9)."""
+
+
+@dataclass(frozen=True)
+class Row:
+    """One model of a table."""
+
+    label: str
+    """Our row name (the paper's, where it has one)."""
+    method: str
+    """A key of pia.experiments.methods.METHODS."""
+    data: Data = field(default_factory=Data)
+    flags: tuple[str, ...] = ()
+    """Extra `cli.py run` flags (ablations: '--agent.uncertainty', 'none')."""
+    paper: tuple[str, str] = ("", "")
+    """(table, model) of the paper's values for this row in reference/paper_results.csv."""
+    unavailable: str = ""
+    """Why this row cannot run yet ('' when it can)."""
+
+
+@dataclass(frozen=True)
+class Task:
+    """A held-out finetuning task."""
+
+    track: str
+    surface: str = "optimal"
+    paper: str = ""
+    """The paper's task it stands for ('IND', 'SIL green'), the key of its reference values."""
+    family: str = "builtin"
+    """'builtin' (built-in splits) or 'paper' (real circuits; needs $PIA_TRACKS_DIR)."""
+
+    @property
+    def name(self) -> str:
+        return self.track if self.surface == "optimal" else f"{self.track}-{self.surface}"
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    title: str
+    """What it reproduces, with the paper's table numbers."""
+    rows: tuple[Row, ...]
+    tasks: tuple[Task, ...]
+    seeds: int = 3
+    """Seeds per cell (the paper: mean of 3 seeds)."""
+    preset: str = "paper"
+    """Run preset of every cell (pia.pipeline.config.presets); --preset overrides it."""
+    flags: tuple[str, ...] = ()
+    """Flags of every cell (datasets' cells get the --buffer.* and --agent.* ones)."""
+    summaries: tuple[tuple[str, str], ...] = ()
+    """(paper table, metric key) of task-by-method summary tables (Tables 1, 2)."""
+
+
+def _row(method: str, table: str = "Table 7", **kw) -> Row:
+    m = METHODS[method]
+    data = {"sim+ode": Data(), "sim": Data(ode=""), "none": Data(sim="", ode="")}[m.data]
+    return Row(m.label, method, kw.pop("data", data), paper=(table, kw.pop("model", m.label)), **kw)
+
+
+_BUILTIN = (Task("oval", paper="IND"), Task("redwood", paper="RBR"), Task("sequoia", paper="SIL"))
+_PAPER = tuple(Task(c, paper=c, family="paper") for c in ("IND", "RBR", "SIL"))
+_SIL = Task("sequoia", paper="SIL")
+_MAIN = tuple(_row(m) for m in ("iql", "sac", "fowm", "pia-ac", "pia"))
+_SUMMARIES = (("Table 1", "best_lap_s"), ("Table 2", "miles_per_failure"))
+_NO_MASK = (
+    "the F.4 masks (pia.env.observation GEOMETRY_INDICES / DYNAMICS_INDICES) are wired to "
+    "no flag of `cli.py run` yet (masking the other group on ODE samples)"
+)
+
+
+def _scaling() -> Experiment:
+    rows = tuple(
+        replace(_row("pia-ac", "Table 8", model=f"{n} tracks"), label=f"{n} tracks",
+                data=Data(sim=f"{n}T", ode=""))
+        for n in (1, 3, 6, 9, 12)
+    )  # fmt: skip
+    return Experiment("scaling", "Table 8 (F.2): PIA-MBRL-AC with 1-12 training tracks",
+                      rows, _BUILTIN)  # fmt: skip
+
+
+def _fraction() -> Experiment:
+    rows = [replace(_row("pia-ac", "Table 12", model="0% ODE"), label="0% ODE")]
+    for pct in (25, 50, 75, 100):
+        row = _row("pia", "Table 12", model=f"{pct}% ODE", data=Data(ode_fraction=pct / 100))
+        rows.append(replace(row, label=f"{pct}% ODE"))
+    return Experiment("fraction", "Table 12 (F.7): share of the ODE data, AC data fixed",
+                      tuple(rows), (_SIL,))  # fmt: skip
+
+
+EXPERIMENTS: dict[str, Experiment] = {
+    e.name: e
+    for e in (
+        Experiment("rq1", "Tables 1, 2, 7 (F.1): methods on the held-out tracks",
+                   _MAIN, _BUILTIN + _PAPER, summaries=_SUMMARIES),
+        Experiment("surfaces", "Table 2 / Table 7 (F.1): green and dusty surfaces",
+                   tuple(_row(m) for m in ("fowm", "pia-ac", "pia")),
+                   (Task("sequoia", "green", "SIL green"), Task("sequoia", "dusty", "SIL dusty")),
+                   summaries=_SUMMARIES),
+        _scaling(),
+        Experiment("synthetic", "Table 9 (F.3): synthetic-only pretraining", (
+            Row("SCRATCH", "pia", Data(sim="", ode=""), paper=("Table 9", "SCRATCH"),
+                unavailable="no pretraining needs --pretrain.steps 0 and an empty buffer, "
+                            "which the pipeline refuses today"),
+            Row("ODE ONLY", "pia", Data(sim="", ode="9T+Test"), paper=("Table 9", "ODE ONLY")),
+            replace(_row("pia-ac", "Table 9", model="AC ONLY"), label="AC ONLY"),
+            Row("LOW AC", "pia", Data(sim="1T"), paper=("Table 9", "LOW AC")),
+            replace(_row("pia", "Table 9", model="LOW ODE"), label="LOW ODE"),
+        ), (_SIL,)),
+        Experiment("ablations", "Table 10 (F.4, F.5): ODE signal, sub-task id, uncertainty", (
+            replace(_row("pia-ac", "Table 10", model="No ODE (AC)"), label="No ODE (AC)"),
+            replace(_row("pia", "Table 10", model="ODE G only"), label="ODE G only",
+                    unavailable=_NO_MASK),
+            replace(_row("pia", "Table 10", model="ODE D only"), label="ODE D only",
+                    unavailable=_NO_MASK),
+            replace(_row("pia", "Table 10", model="ODE G+D"), label="ODE G+D"),
+            replace(_row("pia", "Table 10", model="W/o sub-task id"), label="W/o sub-task id",
+                    flags=("--agent.task_conditioning", "none")),
+            replace(_row("pia", "Table 10", model="W/o uncertainty"), label="W/o uncertainty",
+                    flags=("--agent.uncertainty", "none")),
+        ), (_SIL,)),
+        _fraction(),
+        Experiment("simplified", "Table 14 (F.9): simplified ODE", (
+            _row("pia-ac", "Table 14"),
+            replace(_row("pia", "Table 14", model="Simplified ODE"), label="Simplified ODE",
+                    data=Data(ode_dynamics="ode_simplified")),
+            _row("pia", "Table 14"),
+        ), (_SIL,)),
+        Experiment("sac-ode", "Table 13 (F.8): SAC scratch vs SAC + 50k ODE warm-start", (
+            _row("sac", "Table 13"),
+            Row("SAC + ODE", "sac", Data(sim="", ode="Test"), paper=("Table 13", "SAC + ODE"),
+                unavailable="SAC's offline warm start on ODE data before online SAC is no "
+                            "option of `cli.py run` (nor is --method sac yet)"),
+        ), (_SIL,)),
+        Experiment("tiny", "test experiment: PIA-MBRL-ODE on redwood, smoke preset, smaller",
+                   (_row("pia", data=Data(sim="1T", ode="redwood")),),
+                   (Task("redwood", paper="RBR"),), seeds=2, preset="smoke",
+                   flags=("--buffer.episodes", "1", "--buffer.num_envs", "1",
+                          "--pretrain.steps", "4", "--pretrain.checkpoint_every", "2",
+                          "--finetune.episodes", "2", "--finetune.max_episode_steps", "30",
+                          "--finetune.updates_per_step", "0.05")),
+    )
+}  # fmt: skip
+"""Every experiment `cli.py experiment NAME` runs."""

@@ -1,0 +1,259 @@
+"""An experiment -> cells, each a run directory under the experiment root.
+
+    ROOT/datasets/<source>-<track>[-<dynamics>]-<h>/seed-S/   a dataset cell: `cli.py
+        build-buffer` of one (source, track) dataset; every run cell that needs it (same
+        source, track, generator, size and seed) references ROOT/.../datasets/<source>-<track>
+        with --buffer.datasets, never a copy
+    ROOT/cells/<method>-<task>-<h>/seed-S/   a run cell: `cli.py run` of (row, task, seed)
+
+<h> is a digest of the cell's command without its run directory and seed, so two rows with
+the same command (PIA-MBRL-ODE in Tables 7, 9, 10, 12, 14) share one run directory, and a
+changed preset or flag gets a new one (a run directory never holds two configurations).
+Everything is checked here, before any work: the rows exist, the configurations validate,
+the tracks load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pia.experiments.definitions import Experiment, Row, Task
+from pia.experiments.methods import MethodUnavailable, method_command
+from pia.pipeline.config import MAX_SEED
+from pia.pipeline.fingerprint import digest
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One unit of work: a `cli.py` command on its own run directory."""
+
+    kind: str
+    """'dataset' (build-buffer of one dataset) or 'run' (a row on a task, one seed)."""
+    id: str
+    """Its run directory relative to the experiment root (unique)."""
+    argv: tuple[str, ...]
+    """`cli.py` arguments (absolute paths)."""
+    seed: int
+    needs: tuple[str, ...] = ()
+    """Ids of the dataset cells it reads."""
+    row: str = ""
+    """Row label (run cells)."""
+    task: str = ""
+    """Task name (run cells)."""
+    resources: dict = field(default_factory=dict)
+    """Ray resource request: {'num_cpus': ..., 'num_gpus': ...}."""
+
+
+@dataclass(frozen=True)
+class Plan:
+    experiment: Experiment
+    preset: str
+    seeds: tuple[int, ...]
+    root: Path
+    rows: tuple[Row, ...]
+    tasks: tuple[Task, ...]
+    cells: tuple[Cell, ...]
+    """Dataset cells first, then run cells in (row, task, seed) order."""
+    notes: tuple[str, ...] = ()
+    """What was left out and why (e.g. real-circuit tasks without $PIA_TRACKS_DIR)."""
+
+    def cell(self, cell_id: str) -> Cell:
+        return next(c for c in self.cells if c.id == cell_id)
+
+    def run_cells(self, row: str, task: str) -> list[Cell]:
+        return [c for c in self.cells if c.kind == "run" and c.row == row and c.task == task]
+
+
+def _split_tracks(spec: str, family: str) -> list[str]:
+    """Tracks of a '+'-joined list of split names or track names, in order, once each."""
+    from pia.track import BUILTIN_SPLITS, SPLITS
+
+    splits = BUILTIN_SPLITS if family == "builtin" else SPLITS
+    out: list[str] = []
+    for part in filter(None, spec.split("+")):
+        for track in splits.get(part, (part,)):
+            if track not in out:
+                out.append(track)
+    return out
+
+
+def _section_flags(flags: tuple[str, ...], sections: tuple[str, ...]) -> list[str]:
+    """The flags (with their values) of the given config sections: `--buffer.x 1 2` ..."""
+    out, keep = [], False
+    for item in flags:
+        if item.startswith("--"):
+            keep = item[2:].split(".")[0] in sections
+        if keep:
+            out.append(item)
+    return out
+
+
+def _dataset_seed(seed: int, source: str, track: str, dynamics: str) -> int:
+    """A seed per (experiment seed, dataset): distinct streams per dataset, the same for
+    every cell that shares the dataset."""
+    return seed * 1000 + zlib.crc32(f"{source}:{track}:{dynamics}".encode()) % 1000
+
+
+def _hash(argv: list[str]) -> str:
+    return digest(argv).removeprefix("sha256:")[:8]
+
+
+def _parser() -> argparse.ArgumentParser:
+    from pia.commands import register_all
+
+    parser = argparse.ArgumentParser(prog="cli.py", exit_on_error=False)  # no exit, one line
+    register_all(parser.add_subparsers(dest="command"))
+    return parser
+
+
+def validate_argv(argv: tuple[str, ...], where: str) -> None:
+    """Parse a cell's command and build its RunConfig (every field validated), without
+    touching its run directory: ValueError naming the cell and the problem."""
+    from pia.commands.pipeline import builtin_presets
+    from pia.pipeline import flags
+
+    try:
+        args = _parser().parse_args(list(argv))
+    except (argparse.ArgumentError, SystemExit) as err:
+        raise ValueError(f"{where}: `cli.py {' '.join(argv)}` does not parse ({err})") from None
+    table = builtin_presets()
+    if args.preset not in table:
+        raise ValueError(f"--preset {args.preset!r}: choose one of {sorted(table)}")
+    try:
+        flags.apply(table[args.preset], flags.overrides(args))
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{where}: {err}") from None
+
+
+def make_plan(
+    exp: Experiment,
+    root: Path,
+    preset: str | None = None,
+    seeds: int | None = None,
+    methods: tuple[str, ...] = (),
+    gpus_per_cell: float = 0.0,
+    cpus_per_cell: float = 1.0,
+    skip_unavailable: bool = False,
+) -> Plan:
+    """The cells of `exp` (its preset and seeds unless given; only the rows of `methods`
+    if given). MethodUnavailable or ValueError before any work when a row cannot run,
+    unless `skip_unavailable` (then such rows are left out, with a note)."""
+    from pia.track import TRACKS_DIR_ENV, load_track
+
+    preset = preset or exp.preset
+    n_seeds = exp.seeds if seeds is None else seeds
+    if not 1 <= n_seeds <= MAX_SEED // 1000 - 1:
+        raise ValueError(f"--seeds {n_seeds}: must be in 1..{MAX_SEED // 1000 - 1}")
+    unknown = sorted(set(methods) - {r.method for r in exp.rows})
+    if unknown:
+        raise ValueError(
+            f"--methods {unknown}: not in experiment {exp.name!r} (its methods: "
+            f"{sorted({r.method for r in exp.rows})})"
+        )
+    notes, rows = [], []
+    for row in (r for r in exp.rows if not methods or r.method in methods):
+        try:
+            if row.unavailable:
+                raise MethodUnavailable(
+                    f"experiment {exp.name!r}, row {row.label!r} is not available yet: "
+                    f"{row.unavailable}. Leave it out (--methods, --skip-unavailable)."
+                )
+            method_command(row.method)
+        except MethodUnavailable as err:
+            if not skip_unavailable:
+                raise
+            notes.append(f"row {row.label!r} left out: {err}")
+            continue
+        rows.append(row)
+    if not rows:
+        raise MethodUnavailable(f"experiment {exp.name!r}: no row can run ({'; '.join(notes)})")
+    tasks = []
+    for task in exp.tasks:
+        if task.family == "paper" and not os.environ.get(TRACKS_DIR_ENV):
+            notes.append(f"task {task.name} left out: real circuits need ${TRACKS_DIR_ENV}")
+        else:
+            tasks.append(task)
+    root = Path(root).expanduser().resolve()
+    seed_list = tuple(range(n_seeds))
+    data_flags = _section_flags(exp.flags, ("buffer", "agent"))
+    datasets: dict[str, Cell] = {}
+
+    def dataset_cell(source: str, track: str, dynamics: str, seed: int) -> Cell:
+        argv = ["build-buffer", "--preset", preset, "--buffer.sim_tracks"]
+        argv += [track] if source == "target" else []
+        argv += ["--buffer.ode_tracks"] + ([track] if source == "ode" else [])
+        if source == "ode" and dynamics != "ode":
+            argv += ["--buffer.ode_dynamics", dynamics]
+        argv += ["--finetune.track", track, *data_flags]
+        tag = f"{source}-{track}" + ("" if dynamics in ("ode", "target") else f"-{dynamics}")
+        cid = f"datasets/{tag}-{_hash(argv)}/seed-{seed}"
+        if cid not in datasets:
+            s = _dataset_seed(seed, source, track, dynamics)
+            full = (*argv, "--run-dir", str(root / cid), "--seed", str(s))
+            datasets[cid] = Cell("dataset", cid, full, seed, resources={"num_cpus": 1})
+        return datasets[cid]
+
+    runs = []
+    for row in rows:
+        for task in tasks:
+            for seed in seed_list:
+                d = row.data
+                specs = [("target", t, "target", 1.0) for t in _split_tracks(d.sim, task.family)]
+                specs += [("ode", t, d.ode_dynamics, d.ode_fraction)
+                          for t in _split_tracks(d.ode, task.family)]  # fmt: skip
+                needs, entries = [], []
+                for source, track, dyn, frac in specs:
+                    dcell = dataset_cell(source, track, dyn, seed)
+                    needs.append(dcell.id)
+                    rel = f"{dcell.id}/datasets/{source}-{track}"
+                    entries.append(rel if frac >= 1.0 else f"{rel}:{frac:g}")
+                argv = [*method_command(row.method), "--preset", preset,
+                        "--finetune.track", task.track, "--finetune.surface", task.surface,
+                        "--buffer.sim_tracks", "--buffer.ode_tracks", "--buffer.datasets",
+                        *entries, *exp.flags, *row.flags]  # fmt: skip
+                same = [a.replace(f"/seed-{seed}/", "/") if a in entries else a for a in argv]
+                cid = f"cells/{row.method}-{task.name}-{_hash(same)}/seed-{seed}"
+                full = [str(root / e) if e in entries else e for e in argv]
+                full += ["--run-dir", str(root / cid), "--seed", str(seed)]
+                res = {"num_cpus": cpus_per_cell, "num_gpus": gpus_per_cell}
+                runs.append(Cell("run", cid, tuple(full), seed, tuple(needs), row.label,
+                                 task.name, res))  # fmt: skip
+    cells = (*datasets.values(), *{c.id: c for c in runs}.values())
+    for track in sorted({t.track for t in tasks} | {_track_of(c) for c in datasets.values()}):
+        try:
+            load_track(track)
+        except (ValueError, FileNotFoundError, OSError) as err:
+            msg = f"experiment {exp.name!r}: track {track!r} does not load ({err})"
+            raise ValueError(msg) from None
+    for c in {c.argv: c for c in cells}.values():
+        validate_argv(c.argv, f"cell {c.id}")
+    return Plan(exp, preset, seed_list, root, tuple(rows), tuple(tasks), cells, tuple(notes))
+
+
+def _track_of(cell: Cell) -> str:
+    return cell.argv[cell.argv.index("--finetune.track") + 1]
+
+
+def plan_json(plan: Plan) -> dict:
+    """What ROOT/experiment-<name>.json records (provenance; rewritten on each start)."""
+    return json.loads(
+        json.dumps(
+            {
+                "experiment": plan.experiment.name,
+                "title": plan.experiment.title,
+                "preset": plan.preset,
+                "seeds": list(plan.seeds),
+                "notes": list(plan.notes),
+                "cells": [
+                    {"id": c.id, "kind": c.kind, "row": c.row, "task": c.task, "seed": c.seed,
+                     "needs": list(c.needs), "argv": list(c.argv)}
+                    for c in plan.cells
+                ],
+            }
+        )
+    )  # fmt: skip

@@ -1,0 +1,220 @@
+"""Cell state on disk, status with an ETA, and the in-process sequential executor.
+
+A cell's state lives in its run directory, so any process (or Ray worker) sees it:
+
+    cell.json          written when the cell finished: argv, wall time, attempts
+    cell-running.json  while a process runs it: pid, host, start time
+    cell-failed.json   after a failed attempt: the error (removed when a later attempt succeeds)
+
+A cell is done when cell.json is there and so is its output (RUN/report/appendix_e.csv for
+run cells, RUN/buffer.json for dataset cells). Everything else resumes: rerunning the
+experiment reruns `cli.py` on the cell's run directory, which continues where it stopped.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import socket
+import sys
+import time
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+
+from pia.experiments.plan import Cell, Plan
+from pia.pipeline.rundir import write_json_atomic
+
+DONE, RUNNING, FAILED, LEFT = "done", "running", "failed", "left"
+
+
+class CellFailed(RuntimeError):
+    """A cell's command failed; the message says which cell and why."""
+
+
+def cell_dir(plan: Plan, cell: Cell) -> Path:
+    return plan.root / cell.id
+
+
+def _run_dir(cell: Cell) -> Path:
+    return Path(cell.argv[cell.argv.index("--run-dir") + 1])
+
+
+def _output(cell: Cell) -> Path:
+    run = _run_dir(cell)
+    return run / "buffer.json" if cell.kind == "dataset" else run / "report" / "appendix_e.csv"
+
+
+def _read(path: Path) -> dict | None:
+    try:
+        blob = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return blob if isinstance(blob, dict) else None
+
+
+def _alive(marker: dict) -> bool:
+    """Whether the process of a running marker still runs (another host: assumed so)."""
+    if marker.get("host") != socket.gethostname():
+        return True
+    try:
+        os.kill(int(marker.get("pid", -1)), 0)
+    except (OSError, ValueError):
+        return False
+    return True
+
+
+def cell_state(cell: Cell) -> str:
+    run = _run_dir(cell)
+    if (run / "cell.json").exists() and _output(cell).exists():
+        return DONE
+    marker = _read(run / "cell-running.json")
+    if marker is not None and _alive(marker):
+        return RUNNING
+    return FAILED if (run / "cell-failed.json").exists() else LEFT
+
+
+def wall_s(cell: Cell) -> float | None:
+    blob = _read(_run_dir(cell) / "cell.json")
+    return float(blob["wall_s"]) if blob and "wall_s" in blob else None
+
+
+class _Tee(io.TextIOBase):
+    """Writes through to a stream and keeps the last characters (the error line of a
+    `cli.py` command, which reports bad inputs on stderr and returns 2)."""
+
+    def __init__(self, stream, keep: int = 4000):
+        self.stream, self.keep, self.tail = stream, keep, ""
+
+    def write(self, text: str) -> int:
+        self.tail = (self.tail + text)[-self.keep :]
+        return self.stream.write(text)
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+
+def execute_cell(cell: Cell, attempt: int = 1) -> dict:
+    """Run one cell's `cli.py` command in this process (resuming its run directory) and
+    record the outcome. Returns cell.json's content; CellFailed on any failure (recorded in
+    cell-failed.json first, so a crash of the caller loses nothing)."""
+    from pia.commands import main
+
+    run = _run_dir(cell)
+    run.mkdir(parents=True, exist_ok=True)
+    marker = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.time()}
+    write_json_atomic(run / "cell-running.json", marker)
+    t0, stderr = time.perf_counter(), sys.stderr
+    tee = sys.stderr = _Tee(stderr)
+    try:
+        try:
+            code = main(list(cell.argv))
+            error = None if code == 0 else f"`cli.py {cell.argv[0]}` exited {code}"
+        except Exception as err:  # every failure of a cell is recorded
+            error = f"{type(err).__name__}: {err}\n{traceback.format_exc(limit=6)}"
+        finally:
+            sys.stderr = stderr
+        if error is None and not _output(cell).exists():
+            error = f"`cli.py {cell.argv[0]}` returned 0 but wrote no {_output(cell)}"
+        if error is not None:
+            lines = [x for x in tee.tail.splitlines() if x.strip()][-3:]
+            detail = error + ("\n" + "\n".join(lines) if lines else "")
+            failure = {"error": detail, "attempt": attempt, "time": time.time()}
+            write_json_atomic(run / "cell-failed.json", failure)
+            raise CellFailed(f"cell {cell.id} failed (attempt {attempt}): {detail}")
+        record = {"id": cell.id, "argv": list(cell.argv), "attempts": attempt,
+                  "wall_s": time.perf_counter() - t0, "finished": time.time(),
+                  "host": socket.gethostname()}  # fmt: skip
+        write_json_atomic(run / "cell.json", record)
+        (run / "cell-failed.json").unlink(missing_ok=True)
+        return record
+    finally:
+        (run / "cell-running.json").unlink(missing_ok=True)
+
+
+def status(plan: Plan) -> dict:
+    """Counts of cells per kind and state, the running and failed ones, and an ETA for the
+    cells not done (mean wall time of the finished cells of each kind, one at a time)."""
+    out: dict = {"cells": {}, "running": [], "failed": [], "eta_s": 0.0}
+    for kind in ("dataset", "run"):
+        cells = [c for c in plan.cells if c.kind == kind]
+        states = [cell_state(c) for c in cells]
+        counts = {s: states.count(s) for s in (DONE, RUNNING, FAILED, LEFT)}
+        out["cells"][kind] = {"total": len(cells), **counts}
+        walls = [w for c, s in zip(cells, states, strict=True) if s == DONE
+                 for w in [wall_s(c)] if w is not None]  # fmt: skip
+        todo = len(cells) - counts[DONE]
+        if todo and not walls:
+            out["eta_s"] = None
+        elif out["eta_s"] is not None:
+            out["eta_s"] += todo * (sum(walls) / len(walls) if walls else 0.0)
+        for c, s in zip(cells, states, strict=True):
+            if s == RUNNING:
+                out["running"].append(c.id)
+            elif s == FAILED:
+                error = (_read(_run_dir(c) / "cell-failed.json") or {}).get("error", "?")
+                out["failed"].append({"id": c.id, "error": error.splitlines()[0]})
+    return out
+
+
+def format_status(plan: Plan, st: dict) -> str:
+    lines = [f"experiment {plan.experiment.name} ({plan.experiment.title}), preset "
+             f"{plan.preset}, seeds {len(plan.seeds)}, root {plan.root}"]  # fmt: skip
+    lines += [f"  note: {n}" for n in plan.notes]
+    for kind, c in st["cells"].items():
+        lines.append(f"  {kind} cells: {c['done']}/{c['total']} done, {c['running']} running, "
+                     f"{c['failed']} failed, {c['left']} left")  # fmt: skip
+    eta = st["eta_s"]
+    lines.append("  ETA: " + ("unknown (no finished cell of a kind yet)" if eta is None
+                              else f"{_hms(eta)} (one cell at a time)"))  # fmt: skip
+    lines += [f"  running: {r}" for r in st["running"]]
+    lines += [f"  failed: {f['id']}: {f['error']}" for f in st["failed"]]
+    return "\n".join(lines)
+
+
+def _hms(seconds: float) -> str:
+    s = int(round(seconds))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m{s % 60:02d}s"
+
+
+def blocked_by(cell: Cell, failed: set[str]) -> list[str]:
+    return [n for n in cell.needs if n in failed]
+
+
+def run_sequential(
+    plan: Plan,
+    execute: Callable[[Cell, int], dict] = execute_cell,
+    attempts: int = 2,
+    log: Callable[[str], None] = print,
+) -> dict:
+    """Run every cell that is not done, in plan order (datasets first), in this process. A
+    failed cell is tried `attempts` times, then reported; cells that need it are skipped
+    and reported. Returns {'done': [...ids run now], 'failed': {id: error}, 'blocked': {id:
+    [needs]}}."""
+    todo = [c for c in plan.cells if cell_state(c) != DONE]
+    done_now: list[str] = []
+    failed: dict[str, str] = {}
+    blocked: dict[str, list[str]] = {}
+    t0 = time.perf_counter()
+    for k, cell in enumerate(todo, 1):
+        if blocked_by(cell, set(failed)):
+            blocked[cell.id] = blocked_by(cell, set(failed))
+            log(f"[{k}/{len(todo)}] {cell.id}: skipped, needs failed {blocked[cell.id]}")
+            continue
+        for attempt in range(1, attempts + 1):
+            log(f"[{k}/{len(todo)}] {cell.id}: start (attempt {attempt})")
+            try:
+                record = execute(cell, attempt)
+            except CellFailed as err:
+                log(f"[{k}/{len(todo)}] {err}")
+                failed[cell.id] = str(err)
+                continue
+            failed.pop(cell.id, None)
+            done_now.append(cell.id)
+            elapsed = time.perf_counter() - t0
+            left = len(todo) - k
+            log(f"[{k}/{len(todo)}] {cell.id}: done in {record['wall_s']:.0f} s; "
+                f"{left} left, ETA {_hms(elapsed / k * left)}")  # fmt: skip
+            break
+    return {"done": done_now, "failed": failed, "blocked": blocked}
