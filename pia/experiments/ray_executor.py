@@ -38,6 +38,12 @@ def connect(address: str | None, **init_kwargs):
     return ray
 
 
+def _call(execute: Callable[[Cell, int], dict], cell: Cell, attempt: int) -> dict:
+    """The task body: `execute` travels with the task (cloudpickle), so tests can pass
+    their own."""
+    return execute(cell, attempt)
+
+
 def run_ray(
     plan: Plan,
     execute: Callable[[Cell, int], dict] = execute_cell,
@@ -48,7 +54,7 @@ def run_ray(
     """Run the cells that are not done on a Ray cluster; the same return value as
     `runner.run_sequential`."""
     ray = connect(address)
-    remote = ray.remote(max_calls=1)(execute)
+    remote = ray.remote(max_calls=1)(_call)
     todo = {c.id: c for c in plan.cells if cell_state(c) != DONE}
     done_ids = {c.id for c in plan.cells if c.id not in todo}
     done_now: list[str] = []
@@ -60,7 +66,7 @@ def run_ray(
     def submit(cell: Cell) -> None:
         tries[cell.id] = tries.get(cell.id, 0) + 1
         res = {k: v for k, v in cell.resources.items() if v}
-        ref = remote.options(**res, max_retries=0).remote(cell, tries[cell.id])
+        ref = remote.options(**res, max_retries=0).remote(execute, cell, tries[cell.id])
         pending[ref] = cell.id
         log(f"{cell.id}: submitted (attempt {tries[cell.id]}, {res or 'default resources'})")
 

@@ -1,0 +1,111 @@
+"""The `tiny` experiment for real (smoke preset, smaller: 4 dataset cells, 2 run cells):
+tables equal to the cells' own metrics, resume that reruns nothing, and (with Ray installed)
+the Ray executor on a local Ray giving exactly the sequential results, with a cell that
+fails on a worker reported and rerun."""
+
+import csv
+import functools
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import cli
+from pia.env.metrics import episode_metrics
+from pia.experiments.definitions import EXPERIMENTS
+from pia.experiments.plan import make_plan
+from pia.experiments.runner import CellFailed, execute_cell
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _per_seed(root: Path) -> list[dict]:
+    with open(root / "tables" / "tiny" / "per_seed.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _episodes(root: Path) -> dict[str, str]:
+    """Every finetuning episode summary of every run cell, by relative path."""
+    return {str(p.relative_to(root)): p.read_text()
+            for p in sorted(root.glob("cells/*/seed-*/episodes/finetune-*.json"))}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def sequential(tmp_path_factory):
+    root = tmp_path_factory.mktemp("seq") / "root"
+    assert cli.main(["experiment", "tiny", "--root", str(root), "--no-plots"]) == 0
+    return root
+
+
+def test_tables_are_the_cells_metrics(sequential):
+    plan = make_plan(EXPERIMENTS["tiny"], sequential)
+    rows = _per_seed(sequential)
+    assert [r["seed"] for r in rows] == ["0", "1"]
+    for cell, row in zip([c for c in plan.cells if c.kind == "run"], rows, strict=True):
+        run = Path(cell.argv[cell.argv.index("--run-dir") + 1])
+        eps = [json.loads(p.read_text()) for p in sorted(run.glob("episodes/finetune-*.json"))]
+        assert len(eps) == 2
+        m = episode_metrics(eps)
+        assert float(row["best_reward"]) == m["best_reward"]
+        with open(run / "report" / "appendix_e.csv", newline="") as f:
+            report = list(csv.reader(f))[1]
+        assert report[2] == f"{m['best_reward']:.2f}"  # the cell's own Appendix E row
+    with open(sequential / "tables" / "tiny" / "tiny.csv", newline="") as f:
+        agg = {r["metric"]: r for r in csv.DictReader(f)}
+    rewards = [float(r["best_reward"]) for r in rows]
+    assert float(agg["best_reward"]["mean"]) == pytest.approx(np.mean(rewards), rel=1e-12)
+    assert min(rewards) <= float(agg["best_reward"]["ci_low"]) <= np.mean(rewards)
+    assert agg["best_reward"]["paper_value"] == "8734.56"  # Table 7, RBR, PIA-MBRL-ODE
+    md = (sequential / "tables" / "tiny" / "tiny.md").read_text()
+    assert "↳ paper (Table 7, RBR: PIA-MBRL-ODE)" in md
+
+
+def test_rerun_resumes_without_redoing_cells(sequential, capsys):
+    stamps = {p: p.stat().st_mtime_ns for p in sequential.glob("*/*/seed-*/cell.json")}
+    assert len(stamps) == 6
+    assert cli.main(["experiment", "tiny", "--root", str(sequential), "--no-plots"]) == 0
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    assert cli.main(["experiment", "tiny", "--root", str(sequential), "--status"]) == 0
+    out = capsys.readouterr().out
+    assert "dataset cells: 4/4 done" in out and "run cells: 2/2 done" in out
+
+
+def flaky_execute(cell, attempt, marker_dir):
+    """execute_cell, except that the first attempt of seed 1's run cell fails on the
+    worker (a marker file remembers it across worker processes)."""
+    marker = Path(marker_dir) / "failed-once"
+    if cell.kind == "run" and cell.seed == 1 and not marker.exists():
+        marker.write_text(cell.id)
+        raise CellFailed(f"cell {cell.id} failed (attempt {attempt}): injected worker failure")
+    return execute_cell(cell, attempt)
+
+
+def test_ray_executor_equals_sequential_and_reruns_a_failed_cell(sequential, tmp_path):
+    ray = pytest.importorskip("ray")
+    from pia.experiments.ray_executor import run_ray
+
+    # workers import pia and this module (flaky_execute travels by reference)
+    paths = [str(REPO), str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]
+    env = {"PYTHONPATH": os.pathsep.join(paths)}
+    ray.init(num_cpus=2, runtime_env={"env_vars": env}, include_dashboard=False)
+    try:
+        root = tmp_path / "root"
+        plan = make_plan(EXPERIMENTS["tiny"], root)
+        logs = []
+        execute = functools.partial(flaky_execute, marker_dir=str(tmp_path))
+        result = run_ray(plan, execute=execute, log=logs.append)
+    finally:
+        ray.shutdown()
+    assert (tmp_path / "failed-once").exists()
+    failed_id = (tmp_path / "failed-once").read_text()
+    assert any("failed on a worker" in x and failed_id in x for x in logs)  # reported
+    assert not result["failed"] and len(result["done"]) == 6  # and rerun, not dropped
+    record = json.loads((root / failed_id / "cell.json").read_text())
+    assert record["attempts"] == 2
+    assert cli.main(["experiment", "tiny", "--root", str(root), "--report-only",
+                     "--no-plots"]) == 0  # fmt: skip
+    assert _per_seed(root) == _per_seed(sequential)
+    ours, theirs = _episodes(root), _episodes(sequential)
+    assert ours.keys() == theirs.keys() and ours == theirs  # every episode, exactly

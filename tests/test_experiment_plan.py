@@ -1,0 +1,102 @@
+"""Experiments as data -> cells: shared datasets, shared identical rows, unavailable rows
+and bad flags refused before any work (pia.experiments.definitions, methods, plan)."""
+
+from dataclasses import replace
+
+import pytest
+
+import cli
+from pia.experiments import methods
+from pia.experiments.definitions import EXPERIMENTS
+from pia.experiments.methods import MethodUnavailable, method_command
+from pia.experiments.plan import make_plan
+
+
+def test_method_command_maps_pia_and_refuses_missing_baselines(monkeypatch):
+    assert method_command("pia") == ["run"] and method_command("pia-ac") == ["run"]
+    for name in ("fowm", "iql", "sac"):
+        with pytest.raises(MethodUnavailable, match=f"'{name}'.*no --method flag"):
+            method_command(name)
+    with pytest.raises(MethodUnavailable, match="unknown"):
+        method_command("dreamer")
+    monkeypatch.setattr(methods, "_run_methods", lambda: ("pia", "fowm"))  # once it lands
+    assert method_command("fowm") == ["run", "--method", "fowm"]
+    with pytest.raises(MethodUnavailable, match="accepts"):
+        method_command("iql")
+
+
+def test_tiny_plan_shares_nothing_across_seeds_and_names_its_datasets(tmp_path):
+    plan = make_plan(EXPERIMENTS["tiny"], tmp_path)
+    kinds = [c.kind for c in plan.cells]
+    assert kinds == ["dataset"] * 4 + ["run"] * 2  # (alder sim, redwood ODE) x 2 seeds
+    run0 = next(c for c in plan.cells if c.kind == "run" and c.seed == 0)
+    assert run0.argv[0] == "run" and "--buffer.datasets" in run0.argv
+    for need in run0.needs:
+        assert plan.cell(need).seed == 0
+        assert str(tmp_path / need / "datasets") in " ".join(run0.argv)
+    seeds = [c.argv[c.argv.index("--seed") + 1] for c in plan.cells if c.kind == "dataset"]
+    assert len(set(seeds)) == 4  # one stream per (dataset, seed)
+    assert not tmp_path.joinpath("cells").exists()  # planning writes nothing
+
+
+def test_rows_share_datasets_and_identical_rows_share_cells(tmp_path):
+    rq1 = make_plan(EXPERIMENTS["rq1"], tmp_path, methods=("pia", "pia-ac"), seeds=1)
+    datasets = [c for c in rq1.cells if c.kind == "dataset"]
+    assert len(datasets) == 6 + 3  # 6T simulator datasets + ODE of the 3 test tracks
+    pia_ac = rq1.run_cells("PIA-MBRL-AC", "sequoia")[0]
+    pia = rq1.run_cells("PIA-MBRL-ODE", "sequoia")[0]
+    assert set(pia_ac.needs) < set(pia.needs)  # the AC datasets are generated once
+    # the same command in two experiments is one run directory: Table 12's 100 % row is
+    # Table 7's PIA-MBRL-ODE on the SIL stand-in
+    frac = make_plan(EXPERIMENTS["fraction"], tmp_path, seeds=1)
+    assert frac.run_cells("100% ODE", "sequoia")[0].id == pia.id
+    assert frac.run_cells("0% ODE", "sequoia")[0].id == pia_ac.id
+    quarter = frac.run_cells("25% ODE", "sequoia")[0]
+    assert quarter.id != pia.id and any(a.endswith(":0.25") for a in quarter.argv)
+
+
+def test_unavailable_rows_stop_before_any_work_or_are_left_out(tmp_path):
+    with pytest.raises(MethodUnavailable, match="iql"):
+        make_plan(EXPERIMENTS["rq1"], tmp_path)
+    with pytest.raises(MethodUnavailable, match="ODE G only.*F.4 masks"):
+        make_plan(EXPERIMENTS["ablations"], tmp_path)
+    plan = make_plan(EXPERIMENTS["ablations"], tmp_path, seeds=1, skip_unavailable=True)
+    assert {r.label for r in plan.rows} == {"No ODE (AC)", "ODE G+D", "W/o sub-task id",
+                                            "W/o uncertainty"}  # fmt: skip
+    assert sum("left out" in n for n in plan.notes) == 2
+    ablated = plan.run_cells("W/o uncertainty", "sequoia")[0].argv
+    assert ablated[ablated.index("--agent.uncertainty") + 1] == "none"
+    with pytest.raises(MethodUnavailable, match="no row can run"):
+        make_plan(EXPERIMENTS["sac-ode"], tmp_path, skip_unavailable=True)
+    code = cli.main(["experiment", "rq1", "--root", str(tmp_path / "r")])
+    assert code == 2 and not (tmp_path / "r").exists()
+
+
+def test_every_experiment_plans(tmp_path, monkeypatch):
+    monkeypatch.delenv("PIA_TRACKS_DIR", raising=False)
+    for name, exp in EXPERIMENTS.items():
+        if name == "sac-ode":
+            continue
+        plan = make_plan(exp, tmp_path, seeds=1, skip_unavailable=True)
+        assert plan.cells, name
+    rq1 = make_plan(EXPERIMENTS["rq1"], tmp_path, seeds=1, skip_unavailable=True)
+    assert [t.name for t in rq1.tasks] == ["oval", "redwood", "sequoia"]
+    assert any("PIA_TRACKS_DIR" in n for n in rq1.notes)  # real circuits left out, said so
+    scaling = make_plan(EXPERIMENTS["scaling"], tmp_path, seeds=1)
+    assert len(scaling.run_cells("12 tracks", "oval")[0].needs) == 12
+    assert len({c.id for c in scaling.cells if c.kind == "dataset"}) == 12  # nested splits
+    simple = make_plan(EXPERIMENTS["simplified"], tmp_path, seeds=1)
+    assert any("--buffer.ode_dynamics" in c.argv and "ode_simplified" in c.argv
+               for c in simple.cells if c.kind == "dataset")  # fmt: skip
+
+
+def test_bad_flags_and_seeds_are_refused_naming_them(tmp_path):
+    bad = replace(EXPERIMENTS["tiny"], flags=("--pretrain.steps", "-3"))
+    with pytest.raises(ValueError, match="--pretrain.steps -3"):
+        make_plan(bad, tmp_path)
+    with pytest.raises(ValueError, match="--seeds 0"):
+        make_plan(EXPERIMENTS["tiny"], tmp_path, seeds=0)
+    with pytest.raises(ValueError, match="--methods"):
+        make_plan(EXPERIMENTS["tiny"], tmp_path, methods=("fowm",))
+    with pytest.raises(ValueError, match="--preset 'huge'"):
+        make_plan(EXPERIMENTS["tiny"], tmp_path, preset="huge")

@@ -1,0 +1,128 @@
+"""The runner's bookkeeping with a stand-in for `cli.py` (no pipeline): resume, status and
+ETA, failures retried and reported, cells blocked by a failed dataset reported."""
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+import cli
+import pia.commands
+from pia.experiments.definitions import EXPERIMENTS
+from pia.experiments.plan import make_plan
+from pia.experiments.runner import (
+    DONE,
+    FAILED,
+    LEFT,
+    RUNNING,
+    cell_state,
+    execute_cell,
+    run_sequential,
+    status,
+)
+
+
+class FakeCli:
+    """Writes what a finished `cli.py build-buffer` / `run` leaves; fails for run dirs
+    listed in `fail` (each entry once per listing) and counts calls per run dir."""
+
+    def __init__(self):
+        self.calls: list[str] = []
+        self.fail: list[str] = []
+
+    def __call__(self, argv):
+        run = Path(argv[argv.index("--run-dir") + 1])
+        self.calls.append(str(run))
+        if str(run) in self.fail:
+            self.fail.remove(str(run))
+            raise RuntimeError("injected failure")
+        out = run / ("buffer.json" if argv[0] == "build-buffer" else "report/appendix_e.csv")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text("{}")
+        return 0
+
+
+@pytest.fixture
+def fake(monkeypatch):
+    f = FakeCli()
+    monkeypatch.setattr(pia.commands, "main", f)
+    return f
+
+
+def test_resume_runs_each_cell_once(tmp_path, fake):
+    plan = make_plan(EXPERIMENTS["tiny"], tmp_path)
+    assert status(plan)["cells"]["run"] == {"total": 2, "done": 0, "running": 0,
+                                            "failed": 0, "left": 2}  # fmt: skip
+    assert status(plan)["eta_s"] is None  # nothing finished: no estimate
+    result = run_sequential(plan, log=lambda s: None)
+    assert len(result["done"]) == 6 and not result["failed"]
+    assert len(fake.calls) == 6
+    assert run_sequential(plan, log=lambda s: None)["done"] == []  # rerun: nothing to do
+    assert len(fake.calls) == 6
+    st = status(plan)
+    assert st["cells"]["dataset"]["done"] == 4 and st["eta_s"] == 0.0
+    record = json.loads((tmp_path / plan.cells[-1].id / "cell.json").read_text())
+    assert record["attempts"] == 1 and record["wall_s"] >= 0
+
+
+def test_a_cell_without_its_output_is_not_done(tmp_path, fake):
+    plan = make_plan(EXPERIMENTS["tiny"], tmp_path)
+    run_sequential(plan, log=lambda s: None)
+    cell = plan.cells[-1]
+    (tmp_path / cell.id / "report" / "appendix_e.csv").unlink()
+    assert cell_state(cell) == LEFT
+    assert run_sequential(plan, log=lambda s: None)["done"] == [cell.id]
+
+
+def test_failures_are_retried_then_reported_and_block_their_dependents(tmp_path, fake):
+    plan = make_plan(EXPERIMENTS["tiny"], tmp_path)
+    flaky, broken = plan.cells[-1], plan.cells[0]  # a run cell, seed 0's alder dataset
+    fake.fail = [str(tmp_path / flaky.id)]  # fails once: the second attempt succeeds
+    fake.fail += [str(tmp_path / broken.id)] * 2  # fails both attempts
+    logs = []
+    result = run_sequential(plan, log=logs.append)
+    assert flaky.id in result["done"]
+    assert list(result["failed"]) == [broken.id]
+    assert "injected failure" in result["failed"][broken.id]
+    dependent = next(c for c in plan.cells if c.kind == "run" and broken.id in c.needs)
+    assert result["blocked"] == {dependent.id: [broken.id]}
+    assert cell_state(broken) == FAILED and cell_state(dependent) == LEFT
+    st = status(plan)
+    assert st["failed"][0]["id"] == broken.id and st["cells"]["run"]["left"] == 1
+    assert any("skipped, needs failed" in line for line in logs)
+    # the rerun retries what failed and runs what it blocked
+    result = run_sequential(plan, log=lambda s: None)
+    assert set(result["done"]) == {broken.id, dependent.id} and not result["failed"]
+    assert not (tmp_path / broken.id / "cell-failed.json").exists()
+
+
+def test_running_marker_of_a_live_process_counts_as_running(tmp_path, fake):
+    plan = make_plan(EXPERIMENTS["tiny"], tmp_path)
+    cell = plan.cells[0]
+    run = tmp_path / cell.id
+    run.mkdir(parents=True)
+    import socket
+
+    marker = {"pid": os.getpid(), "host": socket.gethostname(), "started": 0}
+    (run / "cell-running.json").write_text(json.dumps(marker))
+    assert cell_state(cell) == RUNNING
+    marker["pid"] = 2**22 + 12345  # no such process: a crashed run is not 'running'
+    (run / "cell-running.json").write_text(json.dumps(marker))
+    assert cell_state(cell) == LEFT
+    execute_cell(cell)
+    assert cell_state(cell) == DONE and not (run / "cell-running.json").exists()
+
+
+def test_cli_status_and_exit_code_on_failure(tmp_path, fake, capsys):
+    root = tmp_path / "root"
+    assert cli.main(["experiment", "tiny", "--root", str(root), "--status"]) == 0
+    out = capsys.readouterr().out
+    assert "run cells: 0/2 done" in out and "ETA: unknown" in out
+    assert not root.exists()  # --status writes nothing
+    plan = make_plan(EXPERIMENTS["tiny"], root)
+    fake.fail = [str(root / plan.cells[1].id)] * 2
+    monkey_code = cli.main(["experiment", "tiny", "--root", str(root), "--no-plots"])
+    assert monkey_code == 1  # a failed cell is never silent
+    out = capsys.readouterr().out
+    assert "some cells failed" in out and plan.cells[1].id in out
