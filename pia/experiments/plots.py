@@ -56,6 +56,8 @@ def plot(plan: Plan, rows: list[dict], out: Path | None = None) -> list[str]:
             x = np.arange(len(labels))
             ax.bar(x, np.nan_to_num(means), color="C0", alpha=0.7)
             ax.errorbar(x, means, yerr=[means - lo, hi - means], fmt="none", ecolor="k")
+            for xi in x[np.isnan(means)]:  # no finite value: the table's 'Fail' / '–'
+                ax.text(xi, 0.0, "Fail" if key == "best_lap_s" else "–", ha="center")
             ax.set_xticks(x, labels, rotation=60, ha="right", fontsize=7)
             ax.set_title(title, fontsize=8)
         fig.suptitle(f"{plan.experiment.name}: {task.name} (paper {task.paper})")
