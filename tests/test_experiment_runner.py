@@ -107,6 +107,9 @@ def test_running_marker_of_a_live_process_counts_as_running(tmp_path, fake):
     marker = {"pid": os.getpid(), "host": socket.gethostname(), "started": 0}
     (run / "cell-running.json").write_text(json.dumps(marker))
     assert cell_state(cell) == RUNNING
+    logs = []
+    run_sequential(plan, log=logs.append)  # another process runs it: left to that one
+    assert str(run) not in fake.calls and any("left to it" in x for x in logs)
     marker["pid"] = 2**22 + 12345  # no such process: a crashed run is not 'running'
     (run / "cell-running.json").write_text(json.dumps(marker))
     assert cell_state(cell) == LEFT

@@ -16,7 +16,14 @@ import os
 from collections.abc import Callable
 
 from pia.experiments.plan import Cell, Plan
-from pia.experiments.runner import DONE, CellFailed, blocked_by, cell_state, execute_cell
+from pia.experiments.runner import (
+    DONE,
+    CellFailed,
+    blocked_by,
+    cell_state,
+    execute_cell,
+    todo_cells,
+)
 
 
 def _ray():
@@ -55,8 +62,8 @@ def run_ray(
     `runner.run_sequential`."""
     ray = connect(address)
     remote = ray.remote(max_calls=1)(_call)
-    todo = {c.id: c for c in plan.cells if cell_state(c) != DONE}
-    done_ids = {c.id for c in plan.cells if c.id not in todo}
+    todo = {c.id: c for c in todo_cells(plan, log)}
+    done_ids = {c.id for c in plan.cells if cell_state(c) == DONE}
     done_now: list[str] = []
     failed: dict[str, str] = {}
     blocked: dict[str, list[str]] = {}

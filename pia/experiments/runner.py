@@ -94,6 +94,9 @@ class _Tee(io.TextIOBase):
     def flush(self) -> None:
         self.stream.flush()
 
+    def isatty(self) -> bool:  # progress bars draw as they would on the stream itself
+        return self.stream.isatty()
+
 
 def execute_cell(cell: Cell, attempt: int = 1) -> dict:
     """Run one cell's `cli.py` command in this process (resuming its run directory) and
@@ -178,6 +181,27 @@ def _hms(seconds: float) -> str:
     return f"{s // 3600}h{s % 3600 // 60:02d}m{s % 60:02d}s"
 
 
+def busy_here(cell: Cell) -> bool:
+    """Whether a live process on this host runs the cell now (another `cli.py experiment`):
+    executors leave it alone rather than run one run directory twice at once. A marker of
+    another host cannot be checked from here; executors take such a cell over."""
+    marker = _read(_run_dir(cell) / "cell-running.json")
+    return marker is not None and marker.get("host") == socket.gethostname() and _alive(marker)
+
+
+def todo_cells(plan: Plan, log: Callable[[str], None]) -> list[Cell]:
+    """The cells an executor runs: not done and not running in a live process here."""
+    out = []
+    for cell in plan.cells:
+        if cell_state(cell) == DONE:
+            continue
+        if busy_here(cell):
+            log(f"{cell.id}: running in another process on this host; left to it")
+            continue
+        out.append(cell)
+    return out
+
+
 def blocked_by(cell: Cell, failed: set[str]) -> list[str]:
     return [n for n in cell.needs if n in failed]
 
@@ -192,7 +216,7 @@ def run_sequential(
     failed cell is tried `attempts` times, then reported; cells that need it are skipped
     and reported. Returns {'done': [...ids run now], 'failed': {id: error}, 'blocked': {id:
     [needs]}}."""
-    todo = [c for c in plan.cells if cell_state(c) != DONE]
+    todo = todo_cells(plan, log)
     done_now: list[str] = []
     failed: dict[str, str] = {}
     blocked: dict[str, list[str]] = {}
