@@ -129,3 +129,14 @@ def test_cli_status_and_exit_code_on_failure(tmp_path, fake, capsys):
     assert monkey_code == 1  # a failed cell is never silent
     out = capsys.readouterr().out
     assert "some cells failed" in out and plan.cells[1].id in out
+
+
+def test_ray_executor_without_ray_says_how_to_get_it(tmp_path, capsys):
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is not None:
+        pytest.skip("ray is installed here")
+    root = tmp_path / "root"
+    assert cli.main(["experiment", "tiny", "--root", str(root), "--executor", "ray"]) == 2
+    assert "pia[ray]" in capsys.readouterr().err
+    assert not root.exists()  # reported before any work
