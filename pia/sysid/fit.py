@@ -9,7 +9,8 @@ physical bounds through a sigmoid: theta = lo + (hi - lo) sigmoid(z), z optimise
 optax.adam. The iterate with the lowest loss on the validation windows (other tracks) is
 kept; a fit whose validation loss does not improve enough is refused (FitNotConverged).
 Uncertainty: the Gauss-Newton covariance 2 L / N_w H^-1 from jax.hessian of the training
-loss at the optimum (N_w windows counted as independent samples).
+loss at the optimum (N_w windows counted as independent samples; the loss is a Cauchy-
+robustified mean square, so this is the usual M-estimator approximation).
 """
 
 from __future__ import annotations
@@ -189,15 +190,24 @@ def car_of_theta(base: CarParams, theta: np.ndarray) -> CarParams:
 # --- loss ------------------------------------------------------------------------------------
 
 
+ROBUST_SCALE = 1.0
+"""Per-window mean-square error (in CHANNEL_SCALE units) beyond which a window counts
+logarithmically (Cauchy loss c log(1 + e / c)). On the nominal ODE, 1 % of the windows
+(spins, where 1 s of divergence is chaos rather than parameters) held 90 % of the plain
+mean-square loss and steered the fit; below c the loss is the mean square."""
+
+
 def window_loss(base: ode_jax.OdeParams, theta, w: Windows, mask) -> jax.Array:
-    """Mean over the windows with mask (B,) 1, their steps and channels, of
-    ((ODE - measured) / CHANNEL_SCALE)^2 (mask 0 rows pad a batch to a fixed shape)."""
+    """Mean over the windows with mask (B,) 1 of the Cauchy-robustified per-window mean of
+    ((ODE - measured) / CHANNEL_SCALE)^2 over steps and channels (mask 0 rows only pad a
+    batch to the compiled shape)."""
     p = apply_theta(base, theta)
     xs = ode_jax._rollout(p, w.x0, w.u, w.grip)[1:]  # (W, B, 6)
     d = xs - w.target
     d = d.at[..., 2].set(jnp.arctan2(jnp.sin(d[..., 2]), jnp.cos(d[..., 2])))  # wrap yaw
     per_window = jnp.mean((d / CHANNEL_SCALE) ** 2, axis=(0, 2))  # (B,)
-    return jnp.sum(mask * per_window) / jnp.sum(mask)
+    robust = ROBUST_SCALE * jnp.log1p(per_window / ROBUST_SCALE)
+    return jnp.sum(mask * robust) / jnp.sum(mask)
 
 
 class FitNotConverged(RuntimeError):

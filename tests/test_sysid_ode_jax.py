@@ -1,0 +1,81 @@
+"""Equivalence: the JAX transcription (pia/sysid/ode_jax.py) against the NumPy spec
+(pia/dynamics/ode.py), float64, across random states and controls (STYLE.md #9)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pia.dynamics import ode
+from pia.params import F3, Pacejka
+from pia.sysid import ode_jax
+
+# Tolerances: both are float64 evaluations of the same formulas in a different operation
+# order (rounding ~1e-16 relative); RK4 over 50 periods of a stable car amplifies that to
+# ~1e-13 m on positions of ~200 m. 1e-9 leaves room and still catches any formula change
+# (a 1e-6 change in one coefficient moves the state by > 1e-6).
+ATOL = np.array([1e-9, 1e-9, 1e-11, 1e-10, 1e-10, 1e-11])  # m, m, rad, m/s, m/s, rad/s
+
+OTHER_CAR = dataclasses.replace(
+    F3, drag_coeff=1.1, downforce_coeff=2.7, front_downforce_split=0.45,
+    tire_front=Pacejka(12.0, 1.5, 1.35, 0.2, 0.001, 0.0),
+    tire_rear=Pacejka(18.0, 1.1, 1.55, -0.3, 0.0, 0.002),
+    torque_map_nm=tuple(0.9 * t for t in F3.torque_map_nm), long_capacity_rear=1.4,
+)  # fmt: skip
+
+
+def random_batch(seed: int, n: int = 400):
+    """States from standstill to 70 m/s (some reversing, some sliding), controls partly out
+    of range (clipped by both), gears 0..7 (rounded and clipped), grip 0.8..1."""
+    rng = np.random.default_rng(seed)
+    x = np.zeros((n, 6))
+    x[:, :2] = rng.uniform(-100, 100, (n, 2))
+    x[:, 2] = rng.uniform(-3, 3, n)
+    x[:, 3] = np.concatenate([rng.uniform(-2, 4, n // 4), rng.uniform(4, 70, n - n // 4)])
+    x[:, 4] = rng.uniform(-3, 3, n)
+    x[:, 5] = rng.uniform(-1, 1, n)
+    u = np.stack([rng.uniform(-3, 3, n), rng.uniform(-0.2, 1.2, n), rng.uniform(-0.2, 1.2, n),
+                  rng.integers(0, 8, n)], 1).astype(float)  # fmt: skip
+    return x, u, rng.uniform(0.8, 1.0, n)
+
+
+def assert_states_close(a, b, what):
+    err = np.abs(a - b)
+    bad = err > ATOL
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        pytest.fail(f"{what}: state field {j} of car {i} differs by {err[i, j]:.3g} "
+                    f"(tol {ATOL[j]:.0e}); max per field {err.max(axis=0)}")  # fmt: skip
+
+
+@pytest.mark.parametrize("car", [F3, OTHER_CAR], ids=["F3", "other"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_one_step_equals_numpy(car, seed):
+    x, u, g = random_batch(seed)
+    assert_states_close(ode_jax.step(car, x, u, g), ode.step(x, u, car, g), "one step")
+
+
+@pytest.mark.parametrize("car", [F3, OTHER_CAR], ids=["F3", "other"])
+def test_rollout_50_steps_equals_numpy(car):
+    x, u, g = random_batch(2, 200)
+    rng = np.random.default_rng(3)
+    us = np.broadcast_to(u, (50,) + u.shape).copy()
+    us[..., 0] += 0.3 * rng.standard_normal(us.shape[:2])  # time-varying steering
+    xs = ode_jax.rollout(car, x, us, g)
+    xn = x
+    for t in range(50):
+        xn = ode.step(xn, us[t], car, g)
+        assert_states_close(xs[t + 1], xn, f"step {t + 1}")
+
+
+def test_parameters_matter():
+    """Guard against a transcription that ignores a parameter: changing any fitted one
+    changes the 1 s trajectory of a cornering, braking car by far more than ATOL."""
+    x, u, g = random_batch(4, 64)
+    x[:, 3] = np.abs(x[:, 3]) + 20.0
+    us = np.broadcast_to(u, (25,) + u.shape)
+    base = ode_jax.rollout(F3, x, us, g)[-1]
+    p0 = ode_jax.from_car(F3)
+    for name in ("drag_coeff", "downforce_coeff", "brake_front_n", "long_capacity_rear"):
+        p = p0._replace(**{name: getattr(p0, name) * 1.1})
+        assert np.abs(ode_jax.rollout(p, x, us, g)[-1] - base).max() > 1e-3, name
