@@ -47,6 +47,13 @@ def synthetic_episodes(car, seed: int, n: int = 6, steps: int = 100) -> list[Epi
 
 
 def test_theta_mapping_round_trips():
+    import jax
+
+    with jax.enable_x64(True):  # as inside fit(): outside, JAX would compute in float32
+        _round_trips()
+
+
+def _round_trips():
     theta0 = F.nominal_theta(F3)
     assert F.car_of_theta(F3, theta0) == F3  # values equal (the torque map becomes floats)
     back = np.asarray(F.theta_of_z(F.z_of_theta(theta0)))
