@@ -1,6 +1,7 @@
 """The PIA-MBRL pipeline commands (Algorithm 1): build-buffer, pretrain, finetune, run,
 eval, report. All take --preset and --run-dir plus one flag per config field; rerunning a
-command on the same run directory resumes it."""
+command on the same run directory resumes it. `--method` picks the row of Table 7 that
+pretrain, finetune and run train (pia.pipeline.methods); a run directory holds them all."""
 
 from __future__ import annotations
 
@@ -30,8 +31,8 @@ def resolve(args: argparse.Namespace) -> tuple[RunDir, RunConfig]:
     table = builtin_presets()
     if args.preset not in table:
         raise ValueError(f"--preset {args.preset!r}: choose one of {sorted(table)}")
-    run = RunDir(Path(args.run_dir or f"runs/{args.preset}"))
     cfg = flags.apply(table[args.preset], flags.overrides(args))
+    run = RunDir(Path(args.run_dir or f"runs/{args.preset}"), cfg.method)
     _check_tracks(cfg)
     run.check(cfg)
     return run, cfg
@@ -79,39 +80,43 @@ def cmd_build_buffer(args) -> int:
 
 def cmd_pretrain(args) -> int:
     from pia.pipeline.buffer import verify_buffer
-    from pia.pipeline.pretrain import pretrain
+    from pia.pipeline.methods import needs_buffer, pretrain_stage
 
     run, cfg = resolve(args)
-    verify_buffer(run)
+    if needs_buffer(cfg.method):
+        verify_buffer(run)
     run.prepare(cfg)
-    _print(pretrain(run, cfg))
+    _print(pretrain_stage(run, cfg))
     return 0
 
 
 def cmd_finetune(args) -> int:
     from pia.pipeline.buffer import verify_buffer
-    from pia.pipeline.finetune import finetune
+    from pia.pipeline.methods import finetune_stage, needs_buffer
 
     run, cfg = resolve(args)
-    verify_buffer(run)
-    _require(run.checkpoints / "pretrained.json", f"run `cli.py pretrain --run-dir {run.root}`")
+    if needs_buffer(cfg.method):
+        verify_buffer(run)
+        _require(run.checkpoints / "pretrained.json",
+                 f"run `cli.py pretrain --method {cfg.method} --run-dir {run.root}`")  # fmt: skip
     run.prepare(cfg)
-    _print(finetune(run, cfg))
+    _print(finetune_stage(run, cfg))
     return 0
 
 
 def cmd_run(args) -> int:
     from pia.pipeline.buffer import build_buffer
-    from pia.pipeline.finetune import finetune
-    from pia.pipeline.pretrain import pretrain
+    from pia.pipeline.methods import LABELS, finetune_stage, needs_buffer, pretrain_stage
     from pia.pipeline.report import report
 
     run, cfg = resolve(args)
     run.prepare(cfg)
-    print(f"PIA-MBRL run '{cfg.name}' in {run.root} (rerun the same command to resume)")
-    build_buffer(run, cfg)
-    pretrain(run, cfg)
-    finetune(run, cfg)
+    print(f"{LABELS[cfg.method]} run '{cfg.name}' in {run.root} (rerun the same command to "
+          "resume)")  # fmt: skip
+    if needs_buffer(cfg.method):  # SAC scratch uses no offline data
+        build_buffer(run, cfg)
+    pretrain_stage(run, cfg)
+    finetune_stage(run, cfg)
     result = report(run)
     print((run.report / "appendix_e.md").read_text())
     print("artefacts:", *result["files"], sep="\n  ")
@@ -120,8 +125,14 @@ def cmd_run(args) -> int:
 
 def cmd_eval(args) -> int:
     from pia.pipeline.evaluate import evaluate, latest_checkpoint
+    from pia.pipeline.methods import is_planner
 
     run, cfg = resolve(args)
+    if not is_planner(cfg.method):
+        raise ValueError(
+            f"--method {cfg.method}: `cli.py eval` drives the planners (pia, pia-ac, fowm); "
+            "IQL's evaluation episodes are its finetune stage, SAC's episodes its training"
+        )
     if args.checkpoint:
         path = Path(args.checkpoint)
         path = path.with_suffix("") if path.suffix in (".json", ".npz") else path
@@ -159,9 +170,9 @@ def _common(p: argparse.ArgumentParser, with_config: bool = True) -> None:
 def register(subparsers) -> None:
     for name, func, text in (
         ("build-buffer", cmd_build_buffer, "stage A: generate datasets, assemble B_offline"),
-        ("pretrain", cmd_pretrain, "stage B: offline TD-MPC2 on B_offline"),
+        ("pretrain", cmd_pretrain, "stage B: offline pretraining of --method on B_offline"),
         ("finetune", cmd_finetune, "stage C: online finetuning in the target simulator"),
-        ("run", cmd_run, "stages A-C and the report (Algorithm 1)"),
+        ("run", cmd_run, "stages A-C of --method and the report (Algorithm 1)"),
         ("eval", cmd_eval, "evaluate a checkpoint without exploration noise"),
     ):
         p = subparsers.add_parser(name, help=text, description=text)

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pia.env.actions import ACTION_SEMANTICS
-from pia.pipeline.config import BufferConfig, RunConfig, parse_dataset
+from pia.pipeline.config import TARGET_ONLY, BufferConfig, RunConfig, parse_dataset
 from pia.pipeline.fingerprint import dataset_record, describe_change, digest
 from pia.pipeline.rundir import RunDir, config_digest, write_json_atomic
 from pia.progress import Progress
@@ -123,10 +123,21 @@ def check_external(path: Path, meta: DatasetMeta, episodes: int, fraction: float
 def track_vocab(cfg: RunConfig) -> list[str]:
     """Every track of the experiment (generated datasets, `buffer.datasets`, the finetuning
     track), sorted (one-hot slots, fixed before pretraining). Reads the manifests of
-    `buffer.datasets` for their track ids: a missing or unfit one raises here."""
-    external = [e.meta.track_id for e in external_datasets(cfg.buffer)]
-    tracks = [*cfg.buffer.sim_tracks, *cfg.buffer.ode_tracks, *external, cfg.finetune.track]
+    `buffer.datasets` for their track ids: a missing or unfit one raises here. Methods
+    without ODE data (`TARGET_ONLY`) leave out `buffer.ode_tracks` and the ODE entries of
+    `buffer.datasets`, as a run with those lists empty would."""
+    sources = offline_sources(cfg)
+    external = [e.meta.track_id for e in external_datasets(cfg.buffer)
+                if e.meta.source_id in sources]  # fmt: skip
+    ode = cfg.buffer.ode_tracks if "ode" in sources else ()
+    tracks = [*cfg.buffer.sim_tracks, *ode, *external, cfg.finetune.track]
     return sorted(set(tracks))
+
+
+def offline_sources(cfg: RunConfig) -> tuple[str, ...]:
+    """The source ids of B_offline that `cfg.method` trains on: the target simulator alone
+    for `TARGET_ONLY` methods (the paper's "AC datasets"), else both."""
+    return ("target",) if cfg.method in TARGET_ONLY else SOURCES
 
 
 def _driver_policy(core, b: BufferConfig):
@@ -365,15 +376,23 @@ def buffer_digest(run: RunDir) -> str:
     return digest(read_buffer(run))
 
 
-def open_offline(run: RunDir, seed: int) -> list:
+def open_offline(run: RunDir, seed: int, sources: tuple[str, ...] = SOURCES) -> list:
     """The datasets of B_offline as listed in RUN/buffer.json (verified by `verify_buffer`),
-    each sub-sampled to its fraction (by whole episodes, seeded). Paths are relative to the
-    run root, or absolute for entries marked "external"."""
+    each sub-sampled to its fraction (by whole episodes, seeded by its place in buffer.json,
+    so every method draws the same episodes); only those whose source id is in `sources`.
+    Paths are relative to the run root, or absolute for entries marked "external"."""
     from pia.store import Dataset, subsample
 
     out = []
     for i, entry in enumerate(verify_buffer(run)):
         ds = Dataset.open(_entry_path(run, entry))
+        if ds.meta.source_id not in sources:
+            continue
         frac = float(entry["fraction"])
         out.append(ds if frac >= 1.0 else subsample(ds, frac, seed=seed + i))
+    if not out:
+        raise ValueError(
+            f"{run.buffer_path} holds no dataset with source id in {list(sources)}: this "
+            "method needs them (target-simulator data: --buffer.sim_tracks or buffer.datasets)"
+        )
     return out

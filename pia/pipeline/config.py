@@ -15,6 +15,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pia.pipeline.checks import flag, param, validate
+from pia.pipeline.method_config import (
+    METHODS,
+    TARGET_ONLY,
+    FOWMMethodConfig,
+    IQLMethodConfig,
+    SACMethodConfig,
+)
 
 MAX_SEED = 1_000_000
 """Largest --seed: derived seeds (seed * 1000 + 100 * dataset, for SAC's JAX keys) must stay
@@ -266,25 +273,48 @@ class RunConfig:
     """Preset or experiment name (recorded in the run directory)."""
     seed: int = param(0, lo=0, hi=MAX_SEED)
     """Seed of every random stream (generation, sampling, agent, environment), 0..MAX_SEED."""
+    method: str = param("pia", choices=METHODS)
+    """Table 7's row to run: 'pia' (PIA-MBRL-ODE), 'pia-ac' (PIA-MBRL-AC: without ODE
+    datasets), 'fowm', 'iql' (offline only) or 'sac' (from scratch, online);
+    reference/pipeline.md, Methods. One run directory holds every method of one experiment."""
     buffer: BufferConfig = field(default_factory=BufferConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
     finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
+    fowm: FOWMMethodConfig = field(default_factory=FOWMMethodConfig)
+    iql: IQLMethodConfig = field(default_factory=IQLMethodConfig)
+    sac: SACMethodConfig = field(default_factory=SACMethodConfig)
 
     def __post_init__(self) -> None:
         validate(self, "")
         horizon = self.agent.tdmpc2(num_tracks=1, num_sources=2).horizon
+        where = f"--agent.preset {self.agent.preset!r}"
+        if self.method == "fowm":
+            horizon = self.fowm.config(num_tracks=1, num_sources=2).horizon
+            where = f"--fowm.preset {self.fowm.preset!r}"
         for section in ("buffer", "finetune"):
             steps = getattr(self, section).max_episode_steps
-            if steps < horizon:
+            if steps < horizon and self.method in ("pia", "pia-ac", "fowm"):
                 raise ValueError(
                     f"{flag(section, 'max_episode_steps')} {steps} is shorter than the planning "
-                    f"horizon {horizon} of --agent.preset {self.agent.preset!r}: no training "
-                    "sequence would fit in an episode"
+                    f"horizon {horizon} of {where}: no training sequence would fit in an episode"
                 )
+        b = self.buffer
+        if self.method in TARGET_ONLY and not (b.sim_tracks or b.datasets):
+            raise ValueError(
+                f"--method {self.method} trains on the target-simulator datasets alone, and "
+                "this configuration has none: set --buffer.sim_tracks (or --buffer.datasets)"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+    def experiment_dict(self) -> dict[str, Any]:
+        """`to_dict` without `method`: what config.json records and the digests cover, so
+        every method of one experiment shares its run directory, datasets and buffer."""
+        blob = self.to_dict()
+        del blob["method"]
+        return blob
 
     @classmethod
     def from_dict(cls, blob: dict[str, Any]) -> RunConfig:
@@ -317,6 +347,9 @@ _NESTED = {
     "AgentConfig": AgentConfig,
     "PretrainConfig": PretrainConfig,
     "FinetuneConfig": FinetuneConfig,
+    "FOWMMethodConfig": FOWMMethodConfig,
+    "IQLMethodConfig": IQLMethodConfig,
+    "SACMethodConfig": SACMethodConfig,
 }
 
 
@@ -348,6 +381,12 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
         pretrain=PretrainConfig(steps=40, checkpoint_every=20, log_every=10),
         finetune=FinetuneConfig(track=test, episodes=2, max_episode_steps=100,
                                 updates_per_step=0.2),
+        # test-sized baselines (seconds each): tiny networks, tens of updates
+        fowm=FOWMMethodConfig(preset="tiny", mlp_dim=32, enc_dim=16, latent_dim=8,
+                              batch_size=32, num_samples=32, num_elites=8, discount=0.97,
+                              steps=40),
+        iql=IQLMethodConfig(preset="tiny", batch_size=32, gamma=0.97, steps=100),
+        sac=SACMethodConfig(preset="tiny", batch_size=32, start_steps=50),
     )  # fmt: skip
     default = RunConfig(
         name="default",
@@ -364,6 +403,13 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
         pretrain=PretrainConfig(steps=30000, checkpoint_every=1000, log_every=250),
         finetune=FinetuneConfig(track=oval, episodes=8, max_episode_steps=2500,
                                 updates_per_step=0.5),
+        # CPU baselines, as the TD-MPC2 agent of this preset: FOWM at TD-MPC2 tiny's widths
+        # (Table 17's 512-wide nets and batch 1024 take seconds per update on 2 cores),
+        # population 256; FOWM and IQL with gamma 0.97 like the agent (values must propagate
+        # within 30000 updates); IQL keeps Table 16's networks (cheap enough); SAC Table 15.
+        fowm=FOWMMethodConfig(mlp_dim=32, enc_dim=16, latent_dim=16, batch_size=256,
+                              num_samples=256, discount=0.97, steps=30000),
+        iql=IQLMethodConfig(gamma=0.97, steps=30000),
     )  # fmt: skip
     mini = RunConfig(
         name="mini",
@@ -380,6 +426,13 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
         pretrain=PretrainConfig(steps=45000, checkpoint_every=1500, log_every=500),
         finetune=FinetuneConfig(track=oval, episodes=12, max_episode_steps=2500,
                                 updates_per_step=0.5),
+        # CPU baselines, as the TD-MPC2 agent of this preset: FOWM at TD-MPC2 tiny's widths
+        # (Table 17's 512-wide nets and batch 1024 take seconds per update on 2 cores),
+        # population 256; FOWM and IQL with gamma 0.97 like the agent (values must propagate
+        # within 45000 updates); IQL keeps Table 16's networks (cheap enough); SAC Table 15.
+        fowm=FOWMMethodConfig(mlp_dim=32, enc_dim=16, latent_dim=16, batch_size=256,
+                              num_samples=256, discount=0.97, steps=45000),
+        iql=IQLMethodConfig(gamma=0.97, steps=45000),
     )  # fmt: skip
     paper = RunConfig(
         name="paper",
@@ -394,6 +447,8 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
         agent=AgentConfig(preset="paper", batch_size=1024),
         pretrain=PretrainConfig(steps=1_000_000, checkpoint_every=10000, log_every=1000),
         finetune=FinetuneConfig(track=test, episodes=50, max_episode_steps=15000),
+        # Tables 15-17 as they are; FOWM gets PIA's N_pre (Table 17 gives no offline budget)
+        fowm=FOWMMethodConfig(steps=1_000_000),
     )
     ode = RunConfig(
         name="ode",

@@ -25,7 +25,9 @@ def evaluate(run: RunDir, cfg: RunConfig, checkpoint: Path | None = None) -> dic
     """Drive `checkpoint` (default: the run's latest) on the finetuning task; a checkpoint of
     another experiment is accepted if its track one-hot slots match this run's."""
     from pia.env.metrics import episode_metrics
+    from pia.pipeline.methods import planner_agent
 
+    module = planner_agent(cfg).module
     path = checkpoint or latest_checkpoint(run)
     state, tcfg, _ = load_agent(path, run, cfg, keys=("track_vocab",))
     f = cfg.finetune
@@ -44,6 +46,7 @@ def evaluate(run: RunDir, cfg: RunConfig, checkpoint: Path | None = None) -> dic
                     seed=10_000_019 + k,
                     explore=False,
                     bar=bar,
+                    agent=module,
                 )
                 summaries.append({"episode": k, **summary})
     finally:
@@ -53,5 +56,5 @@ def evaluate(run: RunDir, cfg: RunConfig, checkpoint: Path | None = None) -> dic
         "metrics": episode_metrics(summaries),
         "episodes": summaries,
     }
-    write_json_atomic(run.root / "eval.json", result)
+    write_json_atomic(run.stage_root / "eval.json", result)
     return result

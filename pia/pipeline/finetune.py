@@ -1,5 +1,8 @@
 """Stage C of Algorithm 1: online finetuning in the target simulator, train-after-collect.
 
+The agent is the method's planner (pia.pipeline.methods.PlannerAgent: TD-MPC2 for PIA-MBRL,
+FOWM for the FOWM baseline); the loop below is the same for both.
+
 Per episode: drive with the planner (no updates while the episode runs, Section 3.4), commit
 the episode to B_online, then do `updates_per_step * episode_length` updates on batches
 mixed 50/50 from B_offline and B_online (Algorithm 1 lines 13-24), then checkpoint.
@@ -19,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from pia.env.actions import ACTION_SEMANTICS
-from pia.pipeline.buffer import SOURCES, open_offline, track_vocab
+from pia.pipeline.buffer import SOURCES, offline_sources, open_offline, track_vocab
 from pia.pipeline.config import RunConfig
 from pia.pipeline.pretrain import (
     ACT_DIM,
@@ -62,10 +65,13 @@ def episode_seed(cfg: RunConfig, k: int) -> int:
 
 
 def run_episode(
-    env, state, tcfg, track_id: int, source_id: int, seed: int, explore: bool, bar=None
-):
-    """Drive one episode with the planner. Returns (state, transitions, summary)."""
-    from pia.tdmpc2 import agent
+    env, state, tcfg, track_id: int, source_id: int, seed: int, explore: bool, bar=None,
+    agent=None,
+):  # fmt: skip
+    """Drive one episode with the planner of `agent` (an agent module with pia.tdmpc2's
+    `act` and `initial_mean`; default pia.tdmpc2). Returns (state, transitions, summary)."""
+    if agent is None:
+        from pia.tdmpc2 import agent
 
     obs, info = env.reset(seed=seed)
     mean = agent.initial_mean(tcfg, 1, ACT_DIM)
@@ -84,14 +90,7 @@ def run_episode(
         rewards.append(reward)
         if bar is not None:
             bar.update(1)
-    tel = env.core.state.tel
-    summary = {
-        **{k: v for k, v in info.items() if isinstance(v, int | float | str | list)},
-        "terminated": bool(terminated),
-        "truncated": bool(truncated),
-        "end_x_m": float(tel.x_m[0]) if tel is not None else math.nan,
-        "end_y_m": float(tel.y_m[0]) if tel is not None else math.nan,
-    }
+    summary = episode_summary(env, info, terminated, truncated)
     transitions = (
         np.asarray(observations, np.float32),
         np.asarray(actions, np.float32),
@@ -102,7 +101,21 @@ def run_episode(
     return state, transitions, summary
 
 
-def _online_writer(run: RunDir, cfg: RunConfig, dynamics_digest: str):
+def episode_summary(env, info: dict, terminated: bool, truncated: bool) -> dict:
+    """The JSON summary of an episode that just ended in `env` (a RacingEnv): the scalar and
+    list entries of its last info (reason, laps, lap times, distance, return), its flags and
+    where the car stopped (Fig. 3a)."""
+    tel = env.core.state.tel
+    return {
+        **{k: v for k, v in info.items() if isinstance(v, int | float | str | list)},
+        "terminated": bool(terminated),
+        "truncated": bool(truncated),
+        "end_x_m": float(tel.x_m[0]) if tel is not None else math.nan,
+        "end_y_m": float(tel.y_m[0]) if tel is not None else math.nan,
+    }
+
+
+def _online_writer(run: RunDir, cfg: RunConfig, dynamics_digest: str, agent_name: str):
     from pia.env.observation import LAYOUT_NAME
     from pia.store import DatasetMeta, DatasetWriter
 
@@ -117,10 +130,10 @@ def _online_writer(run: RunDir, cfg: RunConfig, dynamics_digest: str):
         surface=f.surface,
         dynamics=f.dynamics,
         dynamics_digest=dynamics_digest,
-        policy="tdmpc2-finetune",
+        policy=f"{agent_name}-finetune",
         seed=cfg.seed,
     )
-    return DatasetWriter(run.dataset("online", f.track), meta)
+    return DatasetWriter(run.online(f.track), meta)
 
 
 def _episode_path(run: RunDir, k: int) -> Path:
@@ -128,9 +141,13 @@ def _episode_path(run: RunDir, k: int) -> Path:
 
 
 def finetune(run: RunDir, cfg: RunConfig) -> dict:
-    """Online episodes with train-after-collect and 50/50 batches (Algorithm 1 part C)."""
+    """Online episodes with train-after-collect and 50/50 batches (Algorithm 1 part C), for
+    the method's planning agent."""
+    from pia.pipeline.methods import planner_agent
     from pia.store import BalancedSampler, Dataset
-    from pia.tdmpc2 import agent
+
+    planner = planner_agent(cfg)
+    agent = planner.module
 
     f = cfg.finetune
     latest = run.checkpoints / "finetune-latest"
@@ -152,15 +169,16 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
         raise ValueError(f"finetune.track {f.track!r} is not in the experiment's tracks {vocab}")
     track_id = vocab.index(f.track)
     source_id = SOURCES.index(source_name(cfg))
-    offline = sequence_sampler(open_offline(run, cfg.seed), cfg, tcfg.horizon)
-    probes = build_probes(cfg, offline)
+    datasets = open_offline(run, cfg.seed, offline_sources(cfg))
+    offline = sequence_sampler(datasets, cfg, tcfg.horizon)
+    probes = build_probes(cfg, offline) if planner.probes else {}
     env = make_env(cfg)
-    writer = _online_writer(run, cfg, env.core.dynamics.params_digest())
-    online_path = run.dataset("online", f.track)
+    writer = _online_writer(run, cfg, env.core.dynamics.params_digest(), planner.name)
+    online_path = run.online(f.track)
     _check_online(online_path, episodes_done, source)
     t0 = time.perf_counter()
     try:
-        with Progress(f.episodes, "finetune", initial=episodes_done) as bar:
+        with Progress(f.episodes, f"finetune {cfg.method}", initial=episodes_done) as bar:
             for k in range(episodes_done, f.episodes):
                 committed = (
                     Dataset.open(online_path).num_episodes
@@ -176,6 +194,7 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
                         source_id,
                         seed=episode_seed(cfg, k),
                         explore=True,
+                        agent=agent,
                     )
                     summary = {"episode": k, **summary}
                     write_json_atomic(_episode_path(run, k), summary)

@@ -1,4 +1,7 @@
-"""Stage B of Algorithm 1: offline TD-MPC2 pretraining on B_offline, resumable.
+"""Stage B of Algorithm 1: offline pretraining of the planning agent on B_offline, resumable.
+
+The agent is the method's `PlannerAgent` (pia.pipeline.methods): TD-MPC2 for PIA-MBRL, FOWM
+for the FOWM baseline; both train on sequence batches of the datasets the method uses.
 
 Every `checkpoint_every` updates the agent state (params, optimiser states, RNG key,
 running scale, step) and the sampler's RNG state are written to
@@ -13,7 +16,7 @@ import time
 import jax
 import numpy as np
 
-from pia.pipeline.buffer import SOURCES, buffer_digest, open_offline, track_vocab
+from pia.pipeline.buffer import SOURCES, buffer_digest, offline_sources, open_offline, track_vocab
 from pia.pipeline.config import RunConfig
 from pia.pipeline.rundir import RunDir, config_digest, write_json_atomic
 from pia.progress import Progress
@@ -22,8 +25,11 @@ OBS_DIM, ACT_DIM = 125, 3
 
 
 def agent_config(cfg: RunConfig):
-    """The TDMPC2Config of this run: preset + the paper's switches + one-hot slots."""
-    return cfg.agent.tdmpc2(num_tracks=len(track_vocab(cfg)), num_sources=len(SOURCES))
+    """The agent config of this run's method (TDMPC2Config for 'pia' and 'pia-ac': preset
+    + the paper's switches + one-hot slots; FOWMConfig for 'fowm'; IQLConfig for 'iql')."""
+    from pia.pipeline.methods import agent_adapter
+
+    return agent_adapter(cfg).config
 
 
 def rng_state(rng: np.random.Generator) -> dict:
@@ -94,11 +100,14 @@ RESUME_KEYS = ("config_sha256", "buffer_sha256", "track_vocab")
 
 
 def load_agent(path, run: RunDir, cfg: RunConfig, keys: tuple = RESUME_KEYS):
-    """(state, TDMPC2Config, meta) of a checkpoint, checked against the run (`keys`, see
-    `check_provenance`); ValueError naming the checkpoint when a file of it is damaged."""
+    """(state, agent config, meta) of a checkpoint of the method's planner, checked against
+    the run (`keys`, see `check_provenance`); ValueError naming the checkpoint when a file of
+    it is damaged or belongs to another agent."""
     from pia import checkpoint
-    from pia.tdmpc2 import agent
+    from pia.pipeline.methods import agent_adapter
 
+    planner = agent_adapter(cfg)
+    agent = planner.module
     try:
         meta = checkpoint.load_meta(path)
         state, tcfg = agent.load(path)
@@ -106,25 +115,38 @@ def load_agent(path, run: RunDir, cfg: RunConfig, keys: tuple = RESUME_KEYS):
         msg = f"{type(err).__name__}: {err}" if isinstance(err, KeyError) else str(err)
         if str(path) not in msg:
             msg = f"checkpoint {path}: {msg}"
-        raise ValueError(f"{msg} (damaged or not a pia.tdmpc2 checkpoint?)") from None
+        raise ValueError(f"{msg} (damaged or not a pia.{planner.name} checkpoint?)") from None
     check_provenance(path, meta, run, cfg, keys)
     return state, tcfg, meta
 
 
-def pretrain(run: RunDir, cfg: RunConfig) -> dict:
-    """Run N_pre updates on batches from B_offline (Algorithm 1 lines 8-11)."""
-    from pia.pipeline.probes import build_probes, probe_log
-    from pia.tdmpc2 import agent
+def offline_sampler(datasets, cfg: RunConfig, adapter):
+    """The sampler of the agent's batches: sequences of its horizon (planners) or 1-step
+    transitions discounted with its gamma (IQL: discount = gamma (1 - terminated))."""
+    if adapter.batch == "sequence":
+        return sequence_sampler(datasets, cfg, adapter.config.horizon)
+    from pia.store import TransitionSampler
 
-    tcfg = agent_config(cfg)
-    sampler = sequence_sampler(open_offline(run, cfg.seed), cfg, tcfg.horizon)
+    return TransitionSampler(datasets, n_step=1, gamma=adapter.config.gamma,
+                             track_vocab=track_vocab(cfg), source_vocab=list(SOURCES))  # fmt: skip
+
+
+def pretrain(run: RunDir, cfg: RunConfig) -> dict:
+    """Run N_pre updates on batches from B_offline (Algorithm 1 lines 8-11) with the
+    method's agent (pia.pipeline.methods.agent_adapter), on the datasets of its sources."""
+    from pia.pipeline.methods import agent_adapter
+    from pia.pipeline.probes import build_probes, probe_log
+
+    planner = agent_adapter(cfg)
+    agent, tcfg = planner.module, planner.config
+    sampler = offline_sampler(open_offline(run, cfg.seed, offline_sources(cfg)), cfg, planner)
     latest = run.checkpoints / "pretrain-latest"
     final = run.checkpoints / "pretrained"
     if (final.with_suffix(".json")).exists():
-        return {"resumed": "done", "steps": cfg.pretrain.steps}
+        return {"resumed": "done", "steps": planner.steps}
     # the resolved agent config (preset + flags + derived counts), for readers of the run
-    write_json_atomic(run.root / "agent.json", tcfg.to_dict())
-    probes = build_probes(cfg, sampler)
+    write_json_atomic(run.stage_root / "agent.json", tcfg.to_dict())
+    probes = build_probes(cfg, sampler) if planner.probes else {}
     record = provenance(run, cfg)
     if latest.with_suffix(".json").exists():
         state, _, meta = load_agent(latest, run, cfg)
@@ -133,26 +155,26 @@ def pretrain(run: RunDir, cfg: RunConfig) -> dict:
         state = agent.init(jax.random.PRNGKey(cfg.seed), tcfg, OBS_DIM, ACT_DIM)
         rng = np.random.default_rng(cfg.seed + 1)
     start = int(state.step)
-    p = cfg.pretrain
+    p, n_pre = cfg.pretrain, planner.steps
     if start == 0:
         run.log({"stage": "pretrain", "step": 0, **probe_log(state, tcfg, probes)})
     t0 = time.perf_counter()
-    with Progress(p.steps, "pretrain", initial=start) as bar:
-        for step in range(start + 1, p.steps + 1):
+    with Progress(n_pre, f"pretrain {cfg.method}", initial=start) as bar:
+        for step in range(start + 1, n_pre + 1):
             batch = sampler.sample(rng, tcfg.batch_size)
             state, info = agent.update(state, tcfg, batch)
-            if step % p.log_every == 0 or step == p.steps:
+            if step % p.log_every == 0 or step == n_pre:
                 info = {k: float(v) for k, v in info.items()}
                 probe = probe_log(state, tcfg, probes)
                 run.log({"stage": "pretrain", "step": step, **namespaced("train", info), **probe})
-                shown = {k.split("/")[-1]: info[k] for k in ("train/wm_loss", "train/pi_q_mean")
-                         if k in info}  # fmt: skip
+                shown = {k.split("/")[-1]: info[k] for k in ("train/wm_loss", "train/pi_q_mean",
+                         "fowm/wm_loss") if k in info}  # fmt: skip
                 bar.update(step - bar.count, **shown)
-            if step % p.checkpoint_every == 0 or step == p.steps:
+            if step % p.checkpoint_every == 0 or step == n_pre:
                 agent.save(latest, state, tcfg, {"sampler_rng": rng_state(rng), **record})
     extra = {"sampler_rng": rng_state(rng), "stage": "pretrained", **record}
     agent.save(final, state, tcfg, extra)
-    return {"steps": p.steps, "wall_s": time.perf_counter() - t0}
+    return {"steps": n_pre, "wall_s": time.perf_counter() - t0}
 
 
 def namespaced(prefix: str, info: dict) -> dict:

@@ -1,5 +1,7 @@
-"""`cli.py report`: the Appendix E table (markdown + CSV, the paper's layout) and plots
-from a run directory. Plots need the optional matplotlib extra; tables never do."""
+"""`cli.py report`: the Appendix E table (markdown + CSV, the paper's Table 7 layout: one row
+per method the run directory holds, in Table 7's order, then a random policy's and the
+reference driver's) and plots from a run directory. Plots need the optional matplotlib
+extra; tables never do."""
 
 from __future__ import annotations
 
@@ -7,8 +9,7 @@ import csv
 import math
 from pathlib import Path
 
-from pia.pipeline.finetune import finetune_summaries
-from pia.pipeline.rundir import RunDir
+from pia.pipeline.rundir import RunDir, write_json_atomic
 
 COLUMNS = (
     ("Model", None),
@@ -31,8 +32,16 @@ def _cell(key: str, value: float) -> str:
     return f"{value:.2f}"
 
 
-def table_rows(model: str, metrics: dict) -> list[str]:
-    return [model] + [_cell(k, metrics.get(k)) for _, k in COLUMNS[1:]]
+OFFLINE_COLUMNS = ("best_lap_s", "best_reward")
+"""What Table 7 reports for IQL, evaluated offline: its other cells are '–' (no online
+episodes to count); RUN/report/methods.json keeps every metric of its episodes."""
+
+
+def table_rows(model: str, metrics: dict, offline: bool = False) -> list[str]:
+    keys = [k for _, k in COLUMNS[1:]]
+    return [model] + [
+        _cell(k, metrics.get(k)) if not offline or k in OFFLINE_COLUMNS else "–" for k in keys
+    ]
 
 
 def write_tables(out: Path, rows: list[list[str]]) -> tuple[Path, Path]:
@@ -50,9 +59,10 @@ def write_tables(out: Path, rows: list[list[str]]) -> tuple[Path, Path]:
     return md, path_csv
 
 
-def plot_run(run: RunDir, summaries: list[dict], out: Path, track_name: str) -> list[Path]:
-    """Learning curves per episode, failure locations on the track map (Fig. 3a),
-    pretraining losses. Returns the written files."""
+def plot_run(run: RunDir, curves: dict[str, list[dict]], out: Path, track_name: str) -> list[Path]:
+    """Learning curves per episode (one line per method of `curves`, {label: episode
+    summaries}), failure locations on the track map (Fig. 3a) and pretraining losses of the
+    first method. Returns the written files."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -61,27 +71,33 @@ def plot_run(run: RunDir, summaries: list[dict], out: Path, track_name: str) -> 
     from pia.track import load_track
 
     written = []
-    eps = [s["episode"] + 1 for s in summaries]
+    first_label, summaries = next(iter(curves.items()))
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    axes[0].plot(eps, [s.get("episode_return", math.nan) for s in summaries], "o-")
+    all_laps = []
+    for label, rows in curves.items():
+        eps = [s["episode"] + 1 for s in rows]
+        axes[0].plot(eps, [s.get("episode_return", math.nan) for s in rows], "o-", label=label)
+        laps = [s.get("best_lap_s") for s in rows]
+        laps = [math.nan if v is None else float(v) for v in laps]
+        all_laps += laps
+        axes[1].plot(eps, laps, "o-", label=label)
+        fails = [int(s.get("reason") in ("crash", "low_speed")) for s in rows]
+        axes[2].step(eps, [sum(fails[: i + 1]) for i in range(len(fails))], where="post",
+                     label=label)  # fmt: skip
+        first = next((s["episode"] + 1 for s in rows if s.get("lap_count", 0) > 0), None)
+        if first is not None:
+            axes[2].axvline(first, color=axes[2].lines[-1].get_color(), ls="--",
+                            label=f"{label}: first success, episode {first}")  # fmt: skip
     axes[0].set(xlabel="episode", ylabel="episode return", title="reward per episode")
-    laps = [s.get("best_lap_s") for s in summaries]
-    laps = [math.nan if v is None else float(v) for v in laps]
-    axes[1].plot(eps, laps, "o-")
-    if all(math.isnan(v) for v in laps):
+    axes[0].legend(loc="best", fontsize=7)
+    if all(math.isnan(v) for v in all_laps):
         axes[1].text(0.5, 0.5, "no completed lap yet", ha="center", va="center",
                      transform=axes[1].transAxes)  # fmt: skip
-        axes[1].set_xlim(0.5, len(eps) + 0.5)
         axes[1].set_yticks([])
     axes[1].set(xlabel="episode", ylabel="best lap in episode (s)", title="lap time")
     for ax in axes:
         ax.xaxis.get_major_locator().set_params(integer=True)
-    fails = [int(s.get("reason") in ("crash", "low_speed")) for s in summaries]
-    axes[2].step(eps, [sum(fails[: i + 1]) for i in range(len(fails))], where="post")
-    first = next((s["episode"] + 1 for s in summaries if s.get("lap_count", 0) > 0), None)
-    if first is not None:
-        axes[2].axvline(first, color="g", ls="--", label=f"first success: episode {first}")
-        axes[2].legend(loc="upper left")
+    axes[2].legend(loc="upper left", fontsize=7)
     axes[2].set(xlabel="episode", ylabel="cumulative failures", title="failures")
     axes[2].yaxis.get_major_locator().set_params(integer=True)
     fig.tight_layout()
@@ -102,16 +118,18 @@ def plot_run(run: RunDir, summaries: list[dict], out: Path, track_name: str) -> 
             xs, ys = zip(*pts, strict=True)
             ax.plot(xs, ys, marker, ms=9, mew=2, label=f"{reason} ({len(pts)})")
     ax.set_aspect("equal")
-    ax.set_title(f"failure locations on {track_name} (Fig. 3a)")
+    ax.set_title(f"{first_label}: failure locations on {track_name} (Fig. 3a)", fontsize=9)
     ax.legend(loc="best", fontsize=8)
     path = out / "failure_locations.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     written.append(path)
 
-    pre = [m for m in run.read_metrics() if m.get("stage") == "pretrain"]
+    method = run.method
+    pre = [m for m in run.read_metrics()
+           if m.get("stage") == "pretrain" and m.get("method", "pia") == method]  # fmt: skip
     if pre:
-        keys = [k for k in pre[-1] if k.startswith("train/")][:6]
+        keys = [k for k in pre[-1] if "/" in k and not k.startswith("probe/")][:6]
         fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3))
         for ax, key in zip(list(axes) if len(keys) > 1 else [axes], keys, strict=True):
             ax.plot([m["step"] for m in pre], [m.get(key, math.nan) for m in pre])
@@ -125,27 +143,43 @@ def plot_run(run: RunDir, summaries: list[dict], out: Path, track_name: str) -> 
 
 
 def report(run: RunDir, plots: bool = True, baselines: bool = True) -> dict:
-    """Write RUN/report/: appendix_e.md/.csv (the agent's row, then a random policy's and the
-    reference driver's on the same task) and (with matplotlib) the plots."""
+    """Write RUN/report/: appendix_e.md/.csv (one row per method with episodes here, in Table
+    7's order, then a random policy's and the reference driver's on the same task),
+    methods.json (every metric of every row) and (with matplotlib) the plots."""
     from pia.env.metrics import episode_metrics
+    from pia.pipeline.methods import LABELS, stage_c_episodes
 
     cfg = run.load_config()
-    summaries = finetune_summaries(run)
-    if not summaries:
-        raise FileNotFoundError(f"no finetuning episodes in {run.episodes}: run finetune first")
+    held = {m: stage_c_episodes(run, m) for m in LABELS}
+    held = {m: eps for m, eps in held.items() if eps}
+    if not held:
+        raise FileNotFoundError(
+            f"no finetuning (or IQL evaluation) episodes in {run.root}: run finetune first"
+        )
     from pia.pipeline.baselines import baseline_summaries
 
-    metrics = episode_metrics(summaries)
-    model = f"PIA-MBRL ({cfg.name}, {cfg.finetune.track}, {cfg.finetune.surface})"
-    rows = [table_rows(model, metrics)]
+    task = f"{cfg.name}, {cfg.finetune.track}, {cfg.finetune.surface}"
+    rows, table = [], {}
+    for method, eps in held.items():
+        label = f"{LABELS[method]} ({task})"
+        table[label] = {"method": method, **episode_metrics(eps)}
+        rows.append(table_rows(label, table[label], offline=method == "iql"))
     if baselines:
         for name, eps in baseline_summaries(run, cfg).items():
-            rows.append(table_rows(f"{name} (same task)", episode_metrics(eps)))
+            label = f"{name} (same task)"
+            table[label] = episode_metrics(eps)
+            rows.append(table_rows(label, table[label]))
     md, path_csv = write_tables(run.report, rows)
-    files = [md, path_csv]
+    write_json_atomic(run.report / "methods.json", table)
+    files = [md, path_csv, run.report / "methods.json"]
+    # the plots follow the main method (PIA-MBRL-ODE when present; IQL's episodes are an
+    # evaluation, not a learning curve, so it comes last)
+    order = [m for m in ("pia", "pia-ac", "fowm", "sac", "iql") if m in held]
     if plots:
+        curves = {LABELS[m]: held[m] for m in order if m != "iql" or len(order) == 1}
         try:
-            files += plot_run(run, summaries, run.report, cfg.finetune.track)
+            files += plot_run(run.for_method(order[0]), curves, run.report, cfg.finetune.track)
         except ImportError:
             print("matplotlib is not installed: tables only (pip install 'pia[plot]')")
-    return {"metrics": metrics, "files": [str(p) for p in files]}
+    main = table[f"{LABELS[order[0]]} ({task})"]
+    return {"metrics": main, "rows": table, "files": [str(p) for p in files]}

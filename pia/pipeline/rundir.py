@@ -11,6 +11,9 @@ same command resumes instead of starting over.
     RUN/episodes/finetune-0007.json  one summary per online episode (crash-consistent)
     RUN/metrics.jsonl          namespaced metric lines (train/..., episode/...)
     RUN/report/                Appendix E table (.md, .csv) and plots
+    RUN/methods/<method>/      the other methods of Table 7 (`--method`, pia.pipeline.
+                               methods): their checkpoints/, episodes/ and datasets/online-*;
+                               'pia' (PIA-MBRL-ODE) keeps the top-level layout above
 """
 
 from __future__ import annotations
@@ -27,12 +30,13 @@ from pia.pipeline.config import RunConfig
 from pia.pipeline.fingerprint import digest
 
 _STAGE_FILES = ("buffer.json", "metrics.jsonl", "eval.json", "baselines.json")
-_STAGE_DIRS = ("datasets", "checkpoints", "episodes", "report")
+_STAGE_DIRS = ("datasets", "checkpoints", "episodes", "report", "methods")
 
 
 def config_digest(cfg: RunConfig) -> str:
-    """sha256 of the config as config.json records it; stage outputs carry it."""
-    return digest(json.loads(json.dumps(cfg.to_dict())))
+    """sha256 of the config as config.json records it (without `method`: every method of an
+    experiment shares it); stage outputs carry it."""
+    return digest(json.loads(json.dumps(cfg.experiment_dict())))
 
 
 def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:
@@ -58,6 +62,18 @@ def write_json_atomic(path: Path, blob: Any) -> None:
 @dataclass(frozen=True)
 class RunDir:
     root: Path
+    method: str = "pia"
+    """Whose stage outputs `checkpoints`, `episodes` and `online` name (pia.pipeline.methods);
+    the config, datasets, buffer.json, metrics and report are the experiment's."""
+
+    def for_method(self, method: str) -> RunDir:
+        return RunDir(self.root, method)
+
+    @property
+    def stage_root(self) -> Path:
+        """The folder of this method's checkpoints/episodes: RUN for 'pia', else
+        RUN/methods/<method>."""
+        return self.root if self.method == "pia" else self.root / "methods" / self.method
 
     @property
     def config_path(self) -> Path:
@@ -73,11 +89,11 @@ class RunDir:
 
     @property
     def checkpoints(self) -> Path:
-        return self.root / "checkpoints"
+        return self.stage_root / "checkpoints"
 
     @property
     def episodes(self) -> Path:
-        return self.root / "episodes"
+        return self.stage_root / "episodes"
 
     @property
     def metrics_path(self) -> Path:
@@ -90,6 +106,10 @@ class RunDir:
     def dataset(self, source: str, track: str) -> Path:
         return self.datasets / f"{source}-{track}"
 
+    def online(self, track: str) -> Path:
+        """B_online of this method's finetuning on `track`."""
+        return self.stage_root / "datasets" / f"online-{track}"
+
     def prepare(self, cfg: RunConfig) -> None:
         """`check(cfg)`, then create the directory and record `cfg` in config.json."""
         self.check(cfg)
@@ -99,7 +119,7 @@ class RunDir:
             raise ValueError(f"--run-dir {self.root}: cannot create it ({err})") from None
         self.check_writable()
         if not self.config_path.exists():
-            write_json_atomic(self.config_path, cfg.to_dict())
+            write_json_atomic(self.config_path, cfg.experiment_dict())
 
     def check(self, cfg: RunConfig) -> None:
         """Refuse, before any work and without writing, a run directory that `cfg` cannot
@@ -120,7 +140,8 @@ class RunDir:
                 )
             return
         old = self.read_json(self.config_path)
-        changes = _diff(old, json.loads(json.dumps(cfg.to_dict())))
+        old.pop("method", None)  # (never written; a hand-made config.json may carry it)
+        changes = _diff(old, json.loads(json.dumps(cfg.experiment_dict())))
         if changes:
             raise ValueError(
                 f"{self.root} holds a run with another configuration ("
@@ -128,7 +149,9 @@ class RunDir:
                 + "). Use a new --run-dir, or the same options to resume."
             )
         want = config_digest(cfg)
-        for path in (self.buffer_path, *sorted(self.checkpoints.glob("*.json"))):
+        stamped = sorted(self.root.glob("checkpoints/*.json"))
+        stamped += sorted(self.root.glob("methods/*/checkpoints/*.json"))
+        for path in (self.buffer_path, *stamped):
             recorded = self.read_json(path).get("config_sha256") if path.exists() else None
             if recorded is not None and recorded != want:
                 raise ValueError(
@@ -152,6 +175,9 @@ class RunDir:
         folders = [self.root] + [self.root / n for n in _STAGE_DIRS if (self.root / n).is_dir()]
         if self.datasets.is_dir():
             folders += sorted(p for p in self.datasets.iterdir() if p.is_dir())
+        if self.stage_root != self.root and self.stage_root.is_dir():
+            folders += [self.stage_root]
+            folders += [p for p in sorted(self.stage_root.rglob("*")) if p.is_dir()]
         for folder in folders:
             try:
                 fd, tmp = tempfile.mkstemp(dir=folder, prefix=".write-probe-")
@@ -199,7 +225,8 @@ class RunDir:
     def log(self, record: dict[str, Any]) -> None:
         """Append one metric line (namespaced keys), flushed at once."""
         self.root.mkdir(parents=True, exist_ok=True)
-        line = json.dumps({"time": round(time.time(), 3), **record}, default=float)
+        stamp = {"time": round(time.time(), 3), "method": self.method}
+        line = json.dumps({**stamp, **record}, default=float)
         with open(self.metrics_path, "a") as f:
             f.write(line + "\n")
             f.flush()

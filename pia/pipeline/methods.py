@@ -1,0 +1,132 @@
+"""The methods of the paper's Table 7 on one pipeline (`cli.py run --method M`, issue 15).
+
+| method | Table 7 row | stage B (offline) | stage C (online, held-out task) |
+|---|---|---|---|
+| `pia` | PIA-MBRL-ODE | TD-MPC2 on every dataset | finetuning, 50/50 batches |
+| `pia-ac` | PIA-MBRL-AC | TD-MPC2 on the target-simulator datasets | the same |
+| `fowm` | FOWM | FOWM (pia.fowm) on the target-simulator datasets | the same |
+| `iql` | IQL | IQL (pia.iql) on the target-simulator datasets | none: evaluation episodes |
+| `sac` | SAC scratch | none | SAC (pia.sac) from scratch |
+
+Every method uses the experiment's buffer (the same dataset files, selected by source id),
+the same held-out task, episode cap and starts (`finetune.episode_seed`). TD-MPC2, FOWM and
+IQL share the stage B code, and the two planners (TD-MPC2, FOWM) the stage C code, through
+`AgentAdapter`: the agent module (each has `init`, `update`, `save`, `load`; the planners
+also `act` and `initial_mean`), its config and the kind of batch it learns from.
+Outputs of a method other than `pia` live in RUN/methods/<method>/ (pia.pipeline.rundir).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import ModuleType
+
+from pia.pipeline.config import RunConfig
+from pia.pipeline.rundir import RunDir
+
+LABELS = {
+    "iql": "IQL",
+    "sac": "SAC scratch",
+    "fowm": "FOWM",
+    "pia-ac": "PIA-MBRL-AC",
+    "pia": "PIA-MBRL-ODE",
+}
+"""Row names, in Table 7's order (top to bottom)."""
+
+IQL_NO_FINETUNING = (
+    "IQL is evaluated offline, without finetuning (the paper, App. G.2: 'All evaluations "
+    "are conducted in the offline setting'): its row comes from evaluation episodes"
+)
+
+
+@dataclass(frozen=True)
+class AgentAdapter:
+    """What stage B (and, for planners, stage C) calls of an agent."""
+
+    name: str
+    """'tdmpc2', 'fowm' or 'iql'."""
+    module: ModuleType
+    """The agent module: init(key, cfg, obs_dim, act_dim), update(state, cfg, batch),
+    save(path, state, cfg, extra), load(path); planners also act and initial_mean."""
+    config: object
+    """Its config (TDMPC2Config, FOWMConfig, IQLConfig) for this run's one-hot slots."""
+    steps: int
+    """Offline updates of stage B (N_pre)."""
+    batch: str
+    """'sequence' (SequenceSampler, horizon H: the planners) or 'transition' (1-step
+    TransitionSampler with the agent's gamma: IQL)."""
+    probes: bool
+    """Whether the pia.tdmpc2 Q-ranking probes apply (TD-MPC2 only)."""
+
+
+def agent_adapter(cfg: RunConfig) -> AgentAdapter:
+    """The agent of `cfg.method` ('pia', 'pia-ac': TD-MPC2; 'fowm': FOWM; 'iql': IQL)."""
+    from pia.pipeline.buffer import SOURCES, track_vocab
+
+    slots = {"num_tracks": len(track_vocab(cfg)), "num_sources": len(SOURCES)}
+    if cfg.method in ("pia", "pia-ac"):
+        from pia.tdmpc2 import agent
+
+        tcfg = cfg.agent.tdmpc2(**slots)
+        return AgentAdapter("tdmpc2", agent, tcfg, cfg.pretrain.steps, "sequence", True)
+    if cfg.method == "fowm":
+        from pia.fowm import agent
+
+        return AgentAdapter("fowm", agent, cfg.fowm.config(**slots), cfg.fowm.steps, "sequence",
+                            False)  # fmt: skip
+    if cfg.method == "iql":
+        from pia.iql import agent
+
+        return AgentAdapter("iql", agent, cfg.iql.config(), cfg.iql.steps, "transition", False)
+    raise ValueError(f"--method {cfg.method}: SAC scratch has no offline agent (no stage B)")
+
+
+def planner_agent(cfg: RunConfig) -> AgentAdapter:
+    """`agent_adapter` of a planning method; ValueError naming --method otherwise."""
+    if not is_planner(cfg.method):
+        raise ValueError(f"--method {cfg.method}: not a planning agent (no finetuning stage)")
+    return agent_adapter(cfg)
+
+
+def is_planner(method: str) -> bool:
+    return method in ("pia", "pia-ac", "fowm")
+
+
+def pretrain_stage(run: RunDir, cfg: RunConfig) -> dict:
+    """Stage B of `cfg.method` (resumable); SAC scratch has none and says so."""
+    run = run.for_method(cfg.method)
+    if cfg.method == "sac":
+        return {"skipped": "SAC scratch has no offline phase (Table 7: trained from scratch)"}
+    from pia.pipeline.pretrain import pretrain
+
+    return pretrain(run, cfg)
+
+
+def finetune_stage(run: RunDir, cfg: RunConfig) -> dict:
+    """Stage C of `cfg.method` (resumable): finetuning, IQL's evaluation episodes, or SAC
+    from scratch."""
+    run = run.for_method(cfg.method)
+    if is_planner(cfg.method):
+        from pia.pipeline.finetune import finetune
+
+        return finetune(run, cfg)
+    if cfg.method == "iql":
+        from pia.pipeline.iql_stage import evaluate_offline
+
+        return evaluate_offline(run, cfg)
+    from pia.pipeline.sac_stage import train_online
+
+    return train_online(run, cfg)
+
+
+def needs_buffer(method: str) -> bool:
+    """Whether the method reads B_offline (every method but SAC scratch)."""
+    return method != "sac"
+
+
+def stage_c_episodes(run: RunDir, method: str) -> list[dict]:
+    """The episodes of `method`'s row in the Appendix E table, in order: its online
+    episodes, or IQL's evaluation episodes; [] when it has not run here."""
+    mrun = run.for_method(method)
+    pattern = "eval-*.json" if method == "iql" else "finetune-*.json"
+    return [mrun.read_json(p) for p in sorted(mrun.episodes.glob(pattern))]
