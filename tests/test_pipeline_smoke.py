@@ -59,7 +59,8 @@ def test_smoke_pipeline_end_to_end_and_resume(tmp_path, monkeypatch):
 
     assert cli.main(["pretrain", *args]) == 0
     steps = [m["step"] for m in _lines(run_dir, "pretrain")]
-    assert steps == [10, 20, 30, 40], steps  # resumed at 20: nothing redone, nothing skipped
+    # step 0: the probes of the initial agent; resumed at 20: nothing redone, nothing skipped
+    assert steps == [0, 10, 20, 30, 40], steps
     monkeypatch.setattr(finetune_mod, "run_episode", interrupted_episode)
     with pytest.raises(KeyboardInterrupt):
         cli.main(["finetune", *args])
@@ -69,7 +70,7 @@ def test_smoke_pipeline_end_to_end_and_resume(tmp_path, monkeypatch):
     # `run` resumes: stages A and B are complete, C continues at episode 1, then the report.
     assert cli.main(["run", *args]) == 0
     assert (run_dir / "episodes" / "finetune-0000.json").read_text() == first
-    assert [m["step"] for m in _lines(run_dir, "pretrain")] == [10, 20, 30, 40]
+    assert [m["step"] for m in _lines(run_dir, "pretrain")] == [0, 10, 20, 30, 40]
     summaries = sorted((run_dir / "episodes").glob("finetune-*.json"))
     assert len(summaries) == 2
     from pia.store import Dataset
@@ -107,3 +108,4 @@ def test_smoke_pipeline_end_to_end_and_resume(tmp_path, monkeypatch):
     assert set(baselines) == {"random policy", "reference driver"}
     assert all(len(eps) == 2 for eps in baselines.values())
     assert "random policy (same task)" in table and "reference driver (same task)" in table
+    assert "| PIA-MBRL-ODE (smoke, redwood, optimal) |" in table  # Table 7's row name
