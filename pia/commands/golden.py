@@ -10,9 +10,23 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 
+SETS = ("env", "fowm", "iql", "ode", "target", "tdmpc2")
+"""The golden sets, golden/<name>/ each written by reference/golden_<name>.py (listed with
+their tests in golden/README.md); a generator not named here is an error, not a silent
+extra set."""
+
 
 def generators() -> list[Path]:
-    return sorted((ROOT / "reference").glob("golden_*.py"))
+    """reference/golden_<name>.py of every set in `SETS`; RuntimeError naming a missing
+    generator or one that is not listed."""
+    found = sorted((ROOT / "reference").glob("golden_*.py"))
+    names = tuple(p.stem.removeprefix("golden_") for p in found)
+    if names != SETS:
+        raise RuntimeError(
+            f"reference/golden_*.py gives sets {list(names)}, pia/commands/golden.py SETS "
+            f"lists {list(SETS)}: add the new set to SETS and golden/README.md"
+        )
+    return found
 
 
 def _run(args) -> int:
