@@ -1,6 +1,6 @@
 """Stage C of Algorithm 1: online finetuning in the target simulator, train-after-collect.
 
-The agent is the method's planner (pia.pipeline.methods.PlannerAgent: TD-MPC2 for PIA-MBRL,
+The agent is the method's planner (pia.pipeline.methods.planner_agent: TD-MPC2 for PIA-MBRL,
 FOWM for the FOWM baseline); the loop below is the same for both.
 
 Per episode: drive with the planner (no updates while the episode runs, Section 3.4), commit
