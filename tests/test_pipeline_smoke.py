@@ -117,3 +117,4 @@ def test_smoke_pipeline_end_to_end_and_resume(tmp_path, monkeypatch):
     assert set(baselines) == {"random policy", "reference driver"}
     assert all(len(eps) == 2 for eps in baselines.values())
     assert "random policy (same task)" in table and "reference driver (same task)" in table
+    assert "| PIA-MBRL-ODE (smoke, redwood, optimal) |" in table  # Table 7's row name
