@@ -157,3 +157,16 @@ def test_open_external_dataset_caches_the_import(tmp_path):
     before = (cached / "manifest.json").stat().st_mtime_ns
     assert pm.open_external_dataset(mdir, cache_dir=tmp_path / "cache") == cached
     assert (cached / "manifest.json").stat().st_mtime_ns == before  # reused, not rewritten
+
+
+def test_buffer_datasets_takes_a_minari_dataset(tmp_path, monkeypatch):
+    from pia.pipeline.buffer import external_datasets
+    from pia.pipeline.config import BufferConfig
+
+    store = tmp_path / "s"
+    write_small(store, racing_meta())
+    mdir = pm.export_minari(store, "pia/ext-target-v0", tmp_path / "m")
+    monkeypatch.setenv(pm.CACHE_ENV, str(tmp_path / "cache"))
+    (ext,) = external_datasets(BufferConfig(datasets=(f"{mdir}:0.5",)))
+    assert ext.path == (tmp_path / "cache" / "minari" / "pia__ext-target-v0").resolve()
+    assert ext.fraction == 0.5 and files(ext.path) == files(store)

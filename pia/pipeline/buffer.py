@@ -68,11 +68,7 @@ def external_datasets(cfg: BufferConfig) -> list[ExternalDataset]:
         given, fraction = parse_dataset(entry)
         path = Path(given).expanduser().resolve()
         if not (path / MANIFEST).is_file():
-            raise FileNotFoundError(
-                f"buffer.datasets: {path} (from {entry!r}) is not a pia dataset (no {MANIFEST}); "
-                f"fix the path (relative paths are relative to the working directory "
-                f"{Path.cwd()}) or drop the entry"
-            )
+            path = _minari_store(given, entry, path)
         if path in seen:
             raise ValueError(
                 f"buffer.datasets: {entry!r} and {seen[path]!r} are the same dataset {path}; "
@@ -83,6 +79,31 @@ def external_datasets(cfg: BufferConfig) -> list[ExternalDataset]:
         check_external(path, meta, counts.episodes, fraction)
         out.append(ExternalDataset(path, fraction, meta, counts.episodes))
     return out
+
+
+def _minari_store(given: str, entry: str, path: Path) -> Path:
+    """The store copy of a Minari dataset named by a `buffer.datasets` entry (a dataset
+    directory or a local Minari id: imported once into the cache of pia.interop.minari, with
+    the same checks), else the FileNotFoundError of a path that is no dataset at all."""
+    from pia.store.schema import MANIFEST
+
+    is_minari_dir = any((d / "metadata.json").is_file() for d in (path / "data", path))
+    if is_minari_dir or not path.exists():  # a Minari directory, or perhaps a Minari id
+        try:
+            from pia.interop.minari import open_external_dataset
+
+            return open_external_dataset(path if is_minari_dir else given).resolve()
+        except ImportError as err:
+            if is_minari_dir:
+                raise ValueError(f"buffer.datasets: {path} (from {entry!r}): {err}") from None
+        except FileNotFoundError:
+            if is_minari_dir:
+                raise
+    raise FileNotFoundError(
+        f"buffer.datasets: {path} (from {entry!r}) is not a pia dataset (no {MANIFEST}) nor a "
+        f"Minari dataset; fix the path (relative paths are relative to the working directory "
+        f"{Path.cwd()}) or drop the entry"
+    )
 
 
 def check_external(path: Path, meta: DatasetMeta, episodes: int, fraction: float = 1.0) -> None:
