@@ -14,12 +14,15 @@ from pia.experiments.plan import make_plan
 
 def test_method_command_maps_pia_and_refuses_missing_baselines(monkeypatch):
     assert method_command("pia") == ["run"] and method_command("pia-ac") == ["run"]
+    # the baselines are choices of `cli.py run --method` (RunConfig.method) since issue 15
     for name in ("fowm", "iql", "sac"):
-        with pytest.raises(MethodUnavailable, match=f"'{name}'.*no --method flag"):
-            method_command(name)
+        assert method_command(name) == ["run", "--method", name]
     with pytest.raises(MethodUnavailable, match="unknown"):
         method_command("dreamer")
-    monkeypatch.setattr(methods, "_run_methods", lambda: ("pia", "fowm"))  # once it lands
+    monkeypatch.setattr(methods, "_run_methods", lambda: None)  # a run without the field
+    with pytest.raises(MethodUnavailable, match="'fowm'.*no --method flag"):
+        method_command("fowm")
+    monkeypatch.setattr(methods, "_run_methods", lambda: ("pia", "fowm"))
     assert method_command("fowm") == ["run", "--method", "fowm"]
     with pytest.raises(MethodUnavailable, match="accepts"):
         method_command("iql")
@@ -56,8 +59,10 @@ def test_rows_share_datasets_and_identical_rows_share_cells(tmp_path):
 
 
 def test_unavailable_rows_stop_before_any_work_or_are_left_out(tmp_path):
-    with pytest.raises(MethodUnavailable, match="iql"):
-        make_plan(EXPERIMENTS["rq1"], tmp_path)
+    # every rq1 method runs since `--method` landed (issue 15)
+    rq1 = make_plan(EXPERIMENTS["rq1"], tmp_path, seeds=1)
+    used = {c.argv[c.argv.index("--method") + 1] for c in rq1.cells if "--method" in c.argv}
+    assert used == {"fowm", "iql", "sac"}, used
     with pytest.raises(MethodUnavailable, match="ODE G only.*F.4 masks"):
         make_plan(EXPERIMENTS["ablations"], tmp_path)
     plan = make_plan(EXPERIMENTS["ablations"], tmp_path, seeds=1, skip_unavailable=True)
@@ -66,9 +71,11 @@ def test_unavailable_rows_stop_before_any_work_or_are_left_out(tmp_path):
     assert sum("left out" in n for n in plan.notes) == 2
     ablated = plan.run_cells("W/o uncertainty", "sequoia")[0].argv
     assert ablated[ablated.index("--agent.uncertainty") + 1] == "none"
-    with pytest.raises(MethodUnavailable, match="no row can run"):
-        make_plan(EXPERIMENTS["sac-ode"], tmp_path, skip_unavailable=True)
-    code = cli.main(["experiment", "rq1", "--root", str(tmp_path / "r")])
+    with pytest.raises(MethodUnavailable, match="SAC \\+ ODE.*warm start"):
+        make_plan(EXPERIMENTS["sac-ode"], tmp_path)
+    sac_ode = make_plan(EXPERIMENTS["sac-ode"], tmp_path, seeds=1, skip_unavailable=True)
+    assert [r.label for r in sac_ode.rows] == ["SAC scratch"]  # the warm-started row is left out
+    code = cli.main(["experiment", "ablations", "--root", str(tmp_path / "r")])
     assert code == 2 and not (tmp_path / "r").exists()
 
 

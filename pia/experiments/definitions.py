@@ -161,7 +161,7 @@ EXPERIMENTS: dict[str, Experiment] = {
             _row("sac", "Table 13"),
             Row("SAC + ODE", "sac", Data(sim="", ode="Test"), paper=("Table 13", "SAC + ODE"),
                 unavailable="SAC's offline warm start on ODE data before online SAC is no "
-                            "option of `cli.py run` (nor is --method sac yet)"),
+                            "option of `cli.py run --method sac`"),
         ), (_SIL,)),
         Experiment("tiny", "test experiment: PIA-MBRL-ODE on redwood, smoke preset, smaller",
                    (_row("pia", data=Data(sim="1T", ode="redwood")),),

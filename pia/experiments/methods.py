@@ -40,17 +40,16 @@ METHODS: dict[str, Method] = {
 
 @cache
 def _run_methods() -> tuple[str, ...] | None:
-    """The choices of `cli.py run --method`, or None while `run` has no such flag."""
-    import argparse
+    """The methods `cli.py run --method` accepts (the validated choices of RunConfig.method),
+    or None while the run configuration has no such field."""
+    import dataclasses
 
-    from pia.commands import register_all
+    from pia.pipeline.checks import RULE
+    from pia.pipeline.config import RunConfig
 
-    parser = argparse.ArgumentParser()
-    register_all(parser.add_subparsers(dest="command"))
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    for action in sub.choices["run"]._actions:
-        if "--method" in action.option_strings:
-            return tuple(action.choices or ())
+    for f in dataclasses.fields(RunConfig):
+        if f.name == "method":
+            return tuple(f.metadata[RULE].allowed() or ())
     return None
 
 
