@@ -84,6 +84,7 @@ TINY = ["--preset", "smoke", "--finetune.surface", "green", "--buffer.episodes",
         "--finetune.max_episode_steps", "30", "--finetune.updates_per_step", "0.05"]  # fmt: skip
 
 
+@pytest.mark.slow  # a smoke pipeline run (~30 s); CI time
 def test_resumed_finetuning_restores_the_session_grip(tmp_path, monkeypatch):
     """Episode 0 'drives 5 laps' (added to the session after the real episode), the run is
     cut at the start of episode 1, and the resumed run (a new env) starts episode 1 on the

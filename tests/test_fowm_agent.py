@@ -84,6 +84,7 @@ def test_pi_sample_truncates_noise_and_bounds():
 
 
 # --- model ----------------------------------------------------------------------------------
+@pytest.mark.slow  # paper-size compile; CI time
 def test_shapes_zero_heads_and_paper_size():
     s = fresh()
     p, task = s.params, jnp.zeros((5, 0))
@@ -223,6 +224,7 @@ def test_warm_start():
     np.testing.assert_array_equal(planner.warm_start(prev, True), 0.0)
 
 
+@pytest.mark.slow  # paper-size compile; CI time
 def test_plan_shapes_determinism_and_explore():
     s = fresh()
     rng = np.random.default_rng(0)

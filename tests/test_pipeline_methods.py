@@ -182,6 +182,7 @@ def test_each_method_opens_the_datasets_of_its_sources(smoke_buffer):
         open_offline(run, 0, ("x",))
 
 
+@pytest.mark.slow  # interrupt/resume; the report test runs the method end to end
 def test_iql_pretrains_offline_and_evaluates_without_finetuning(smoke_buffer, tmp_path,
                                                                 monkeypatch):  # fmt: skip
     from pia.iql import agent
@@ -230,6 +231,7 @@ def _sac_state(run_dir):
     return checkpoint.load_meta(path), np.load(path.with_suffix(".npz"))
 
 
+@pytest.mark.slow  # interrupt/resume; the report test runs the method end to end
 def test_sac_scratch_trains_online_and_resumes_exactly(tmp_path, monkeypatch):
     """No buffer, no pretraining; an interruption inside episode 2 resumes to the state an
     uninterrupted run reaches (same updates, replay and RNG)."""
