@@ -39,7 +39,6 @@ def sequential(tmp_path_factory):
     return root
 
 
-@pytest.mark.slow  # the tiny experiment (minutes); test_experiment_runner.py fakes cells
 def test_tables_are_the_cells_metrics(sequential):
     plan = make_plan(EXPERIMENTS["tiny"], sequential)
     rows = _per_seed(sequential)
@@ -63,7 +62,6 @@ def test_tables_are_the_cells_metrics(sequential):
     assert "↳ paper (Table 7, RBR: PIA-MBRL-ODE)" in md
 
 
-@pytest.mark.slow  # the tiny experiment (minutes); test_experiment_runner.py fakes cells
 def test_rerun_resumes_without_redoing_cells(sequential, capsys):
     stamps = {p: p.stat().st_mtime_ns for p in sequential.glob("*/*/seed-*/cell.json")}
     assert len(stamps) == 6

@@ -108,6 +108,7 @@ def test_pick_two_is_distinct():
     assert bool(jnp.all(pairs[:, 0] != pairs[:, 1])) and set(np.unique(pairs)) == set(range(5))
 
 
+@pytest.mark.slow  # another compile; CI time
 def test_task_conditioning_changes_every_component():
     cfg = CFG.replace(task_conditioning="all", num_tracks=3)
     p = model.init(jax.random.PRNGKey(0), cfg, OBS_DIM, ACT_DIM)

@@ -65,6 +65,7 @@ def _round_trips():
     assert np.all(F.LO < theta0) and np.all(theta0 < F.HI), "nominal car outside the bounds"
 
 
+@pytest.mark.slow  # a real fit (~15-30 s); CI time
 def test_fit_recovers_a_known_car():
     train = F.make_windows(synthetic_episodes(TRUE_CAR, 0), CFG)
     val = F.make_windows(synthetic_episodes(TRUE_CAR, 1), CFG)
@@ -83,6 +84,7 @@ def test_fit_recovers_a_known_car():
     assert np.isfinite(res.std[names.index("drag_coeff")])
 
 
+@pytest.mark.slow  # a real fit (~15-30 s); CI time
 def test_cli_fit_that_does_not_converge_writes_nothing(tmp_path, capsys):
     for track, seed in (("alder", 0), ("fir", 1)):
         eps = synthetic_episodes(F3, seed, n=2, steps=60)  # nominal car: nothing to gain
