@@ -131,6 +131,7 @@ def test_task_conditioning_changes_every_component():
 
 
 # --- update ---------------------------------------------------------------------------------
+@pytest.mark.slow  # another compile; CI time
 def test_update_targets_and_polyak_schedule():
     rng = np.random.default_rng(0)
     s = fresh(1)

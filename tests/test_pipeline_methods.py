@@ -127,6 +127,7 @@ def test_offline_methods_row_shows_what_table_7_shows():
 # --- each method end to end, interrupted and resumed ----------------------------------------
 
 
+@pytest.mark.slow  # a FOWM smoke run with interrupts (~30 s); CI time
 def test_fowm_pretrains_on_target_data_and_finetunes_like_stage_c(smoke_buffer, tmp_path,
                                                                   monkeypatch):  # fmt: skip
     from pia.fowm import agent

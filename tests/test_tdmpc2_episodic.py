@@ -103,7 +103,14 @@ def _with_termination_bias(params, bias):
     return params
 
 
-@pytest.mark.parametrize("form", ["none", "tdmpc2", "fowm"])
+@pytest.mark.parametrize(
+    "form",
+    [
+        pytest.param("none", marks=pytest.mark.slow),
+        "tdmpc2",
+        pytest.param("fowm", marks=pytest.mark.slow),
+    ],
+)
 def test_planner_masks_everything_after_a_predicted_termination(form):
     cfg = CFG.replace(uncertainty=form, uncertainty_coef=0.3)
     params = wm.init(jax.random.PRNGKey(2), cfg, OBS_DIM, ACT_DIM)
