@@ -76,3 +76,31 @@ def test_installed_pia_script_runs():
     out = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.startswith("usage: pia "), out.stderr[-2000:]
     assert "build-buffer" in subcommands(out.stdout)
+
+
+def _parsers(parser):
+    """The parser and every (nested) sub-command parser under it."""
+    import argparse
+
+    yield parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                yield from _parsers(sub)
+
+
+def test_every_subcommand_help_formats():
+    """`--help` of every sub-command renders (argparse %-formats help text: a '%' in a config
+    docstring once broke `run --help` and `build-buffer --help`)."""
+    import argparse
+
+    from pia.commands import register_all
+
+    root = argparse.ArgumentParser(prog="cli.py")
+    register_all(root.add_subparsers(dest="command", required=True))
+    names = []
+    for parser in _parsers(root):
+        text = parser.format_help()
+        assert text.startswith("usage: "), parser.prog
+        names.append(parser.prog)
+    assert {"cli.py run", "cli.py build-buffer", "cli.py experiment"} <= set(names), names

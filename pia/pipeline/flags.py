@@ -50,7 +50,8 @@ def add_flags(parser: argparse.ArgumentParser, cls: type, prefix: str = "") -> N
         if sub is not None and dataclasses.is_dataclass(sub):
             add_flags(parser, sub, prefix=f"{name}.")
             continue
-        kwargs: dict[str, Any] = {"default": None, "help": docs.get(f.name, "")}
+        # argparse %-formats help text: a literal '%' in a docstring must be doubled
+        kwargs: dict[str, Any] = {"default": None, "help": docs.get(f.name, "").replace("%", "%%")}
         if f.type in _SCALARS:
             kwargs["type"] = _SCALARS[f.type]
         elif str(f.type).startswith("tuple[str"):
