@@ -137,3 +137,34 @@ def load(path: str | Path, template: Any) -> Any:
             )
         out.append(arr)
     return jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(a) for a in out])
+
+
+def save_agent(
+    path: str | Path, state: Any, cfg: Any, fmt: str, dims: tuple[int, int], extra: dict | None
+) -> None:
+    """`save` of an agent's whole state with the sidecar every agent writes: its format tag,
+    config (`cfg.to_dict()`), observation and action sizes and update counter, plus `extra`."""
+    obs_dim, act_dim = dims
+    meta = {
+        "format": fmt,
+        "config": cfg.to_dict(),
+        "obs_dim": obs_dim,
+        "act_dim": act_dim,
+        "step": int(state.step),
+        **(extra or {}),
+    }
+    save(path, state, meta)
+
+
+def load_agent(path: str | Path, fmt: str, config_cls: type, init: Any) -> tuple[Any, Any]:
+    """Inverse of `save_agent`: (state, config). `init(key, cfg, obs_dim, act_dim)` builds the
+    template the arrays are read into; a checkpoint of another format is a ValueError naming
+    the file and both formats."""
+    import jax
+
+    meta = load_meta(path)
+    if meta.get("format") != fmt:
+        raise ValueError(f"{path}: format {meta.get('format')!r}, expected {fmt!r}")
+    cfg = config_cls.from_dict(meta["config"])
+    template = init(jax.random.PRNGKey(0), cfg, int(meta["obs_dim"]), int(meta["act_dim"]))
+    return load(path, template), cfg

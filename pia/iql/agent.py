@@ -248,23 +248,9 @@ def act(
 
 def save(path: str | Path, state: IQLState, cfg: IQLConfig, extra: dict | None = None) -> None:
     """Checkpoint (pia.checkpoint: JSON sidecar + npz) of config, dims and the whole state."""
-    obs_dim, act_dim = dims(state)
-    meta = {
-        "format": CHECKPOINT_FORMAT,
-        "config": cfg.to_dict(),
-        "obs_dim": obs_dim,
-        "act_dim": act_dim,
-        "step": int(state.step),
-        **(extra or {}),
-    }
-    checkpoint.save(path, state, meta)
+    checkpoint.save_agent(path, state, cfg, CHECKPOINT_FORMAT, dims(state), extra)
 
 
 def load(path: str | Path) -> tuple[IQLState, IQLConfig]:
     """Inverse of `save`; training resumed from it continues bit-identically (tested)."""
-    meta = checkpoint.load_meta(path)
-    if meta.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: format {meta.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
-    cfg = IQLConfig.from_dict(meta["config"])
-    template = init(jax.random.PRNGKey(0), cfg, int(meta["obs_dim"]), int(meta["act_dim"]))
-    return checkpoint.load(path, template), cfg
+    return checkpoint.load_agent(path, CHECKPOINT_FORMAT, IQLConfig, init)

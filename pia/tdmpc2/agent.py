@@ -322,25 +322,13 @@ def act_policy(
     return state._replace(key=key), action
 
 
-def save(path: str | Path, state: TDMPC2State, cfg: TDMPC2Config, extra: dict | None = None):
+def save(
+    path: str | Path, state: TDMPC2State, cfg: TDMPC2Config, extra: dict | None = None
+) -> None:
     """Checkpoint config, dims, params, optimiser states, RNG key and running scale."""
-    obs_dim, act_dim = dims(state, cfg)
-    meta = {
-        "format": CHECKPOINT_FORMAT,
-        "config": cfg.to_dict(),
-        "obs_dim": obs_dim,
-        "act_dim": act_dim,
-        "step": int(state.step),
-        **(extra or {}),
-    }
-    checkpoint.save(path, state, meta)
+    checkpoint.save_agent(path, state, cfg, CHECKPOINT_FORMAT, dims(state, cfg), extra)
 
 
 def load(path: str | Path) -> tuple[TDMPC2State, TDMPC2Config]:
     """Inverse of `save`; resuming from it continues bit-identically."""
-    meta = checkpoint.load_meta(path)
-    if meta.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: format {meta.get('format')!r}, expected {CHECKPOINT_FORMAT!r}")
-    cfg = TDMPC2Config.from_dict(meta["config"])
-    template = init(jax.random.PRNGKey(0), cfg, int(meta["obs_dim"]), int(meta["act_dim"]))
-    return checkpoint.load(path, template), cfg
+    return checkpoint.load_agent(path, CHECKPOINT_FORMAT, TDMPC2Config, init)
