@@ -43,6 +43,8 @@ BAD = [
     ("--agent.num_pi_trajs", ["-2"], ">= -1"),
     ("--agent.episodic", ["maybe"], "must be true or false"),
     ("--agent.entropy_form", ["bell"], "choose one of"),
+    ("--agent.bc_coef", ["-0.5"], ">= 0"),
+    ("--agent.bc_coef", ["nan"], "finite"),
     ("--pretrain.steps", ["-5"], ">= 1"),
     ("--pretrain.steps", ["0"], ">= 1"),
     ("--pretrain.checkpoint_every", ["0"], ">= 1"),

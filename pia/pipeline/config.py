@@ -163,7 +163,8 @@ class AgentConfig:
     """The TD-MPC2 agent: a preset of pia.tdmpc2 plus the paper's switches (Section 3.4)."""
 
     preset: str = param("small", choices=_agent_presets)
-    """pia.tdmpc2 preset: 'tiny', 'small' (~1M parameters) or 'paper' (~5M, Table 18)."""
+    """pia.tdmpc2 preset: 'tiny' (tests), 'cpu' (learning on 2 CPU cores), 'small' (~1M
+    parameters) or 'paper' (~5M, Table 18)."""
     uncertainty: str = param("tdmpc2", choices=_uncertainty_forms)
     """Planner regularisation: 'tdmpc2', 'fowm' or 'none' (ablation, Appendix F.4)."""
     task_conditioning: str = param("all", choices=_task_conditioning)
@@ -188,6 +189,10 @@ class AgentConfig:
     entropy_form: str = param("squashed", choices=_entropy_forms)
     """Policy entropy: 'squashed' (tanh-corrected, tdmpc2-jax, the paper's base) or
     'gaussian' (current official TD-MPC2; its prior saturates, reference/tdmpc2.md)."""
+
+    bc_coef: float = param(0.0, lo=0)
+    """Behaviour-cloning weight on the policy prior (TD3+BC's term; 0 = TD-MPC2 as published,
+    reference/tdmpc2.md "Behaviour cloning")."""
 
     def __post_init__(self) -> None:
         validate(self, "agent")

@@ -154,9 +154,13 @@ def _update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2S
         scale = jax.lax.stop_gradient(scale)
         entropy = info.entropy(cfg.entropy_form)  # (H+1, B)
         loss = losses.policy_loss(q, entropy, scale, cfg.entropy_coef, cfg.rho)
-        return loss, (scale, jnp.mean(q), a, info)
+        bc = jnp.float32(0.0)
+        if cfg.bc_coef > 0:  # the H latents z_0..z_{H-1} that have a data action
+            bc = losses.bc_loss(jnp.tanh(info.mean[:-1]), action, cfg.rho)
+            loss = loss + cfg.bc_coef * bc
+        return loss, (scale, jnp.mean(q), a, info, bc)
 
-    (pi_total, (scale, q_mean, pi_a, pi_info)), pi_grads = jax.value_and_grad(
+    (pi_total, (scale, q_mean, pi_a, pi_info, pi_bc)), pi_grads = jax.value_and_grad(
         pi_loss, has_aux=True
     )(pi_params)
     updates, pi_opt = pi_tx.update(pi_grads, state.pi_opt, pi_params)
@@ -191,6 +195,7 @@ def _update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2S
             for i in range(pi_a.shape[-1])
         },
         "train/pi_q_mean": q_mean,
+        "train/pi_bc_loss": pi_bc,
         "train/value_scale": scale,
         "train/td_target_mean": jnp.mean(td),
         "train/wm_grad_norm": optax.tree.norm(wm_grads),

@@ -98,6 +98,12 @@ class TDMPC2Config:
     predicted termination (p > 0.5). The TD target masks terminal steps either way."""
     termination_coef: float = 1.0
     """Weight of the termination BCE ([T] termination_coef)."""
+    bc_coef: float = 0.0
+    """Weight of a behaviour-cloning term on the policy prior: bc_coef * mean_t rho^t
+    ||tanh(mu(z_t)) - a_t||^2 / A against the batch's actions (TD3+BC's regulariser, not in
+    [T] or [J]; 0 = TD-MPC2 as published). Offline, a prior that only maximises Q walks the
+    steering delta to lock where Q barely ranks the first action, and the bootstrap
+    Q(z', pi(z')) then values that prior (reference/tdmpc2.md, "Behaviour cloning")."""
     tau: float = 0.01
     """Polyak rate of the target Q-functions."""
     scale_tau: float = 0.01
@@ -136,6 +142,8 @@ class TDMPC2Config:
             raise ValueError("num_enc_layers, horizon and iterations must be >= 1")
         if min(self.num_tracks, self.num_sources) < 1:
             raise ValueError("num_tracks and num_sources must be >= 1")
+        if not 0.0 <= self.bc_coef < float("inf"):
+            raise ValueError(f"bc_coef={self.bc_coef!r} must be a finite number >= 0")
         if not (0.0 < self.discount < 1.0 and self.min_std <= self.max_std):
             raise ValueError("need 0 < discount < 1 and min_std <= max_std")
 
@@ -176,6 +184,22 @@ def small() -> TDMPC2Config:
     return TDMPC2Config(enc_dim=128, mlp_dim=256, latent_dim=128)
 
 
+def cpu() -> TDMPC2Config:
+    """Sized for learning on a 2-core CPU (reference/benchmarks.md, TD-MPC2 sizes): latent 32
+    (4 SimNorm simplices, against tiny's 2), population 256 x 4 iterations with Table 18's
+    proportions of elites and policy trajectories."""
+    return TDMPC2Config(
+        enc_dim=32,
+        mlp_dim=64,
+        latent_dim=32,
+        num_samples=256,
+        num_pi_trajs=12,
+        num_elites=32,
+        iterations=4,
+        batch_size=256,
+    )
+
+
 def tiny() -> TDMPC2Config:
     """A few thousand parameters and a small population, for tests (seconds to compile)."""
     return TDMPC2Config(
@@ -190,7 +214,7 @@ def tiny() -> TDMPC2Config:
     )
 
 
-PRESETS = {"paper": paper, "small": small, "tiny": tiny}
+PRESETS = {"paper": paper, "small": small, "cpu": cpu, "tiny": tiny}
 
 
 def preset(name: str, **changes) -> TDMPC2Config:

@@ -65,6 +65,13 @@ def policy_loss(
     return jnp.mean(rho_weights(rho, q.shape[0]) * per_t)
 
 
+def bc_loss(mean_action: jax.Array, data_action: jax.Array, rho: float) -> jax.Array:
+    """mean_t rho^t mean_b mean_A (tanh(mu) - a)^2 over the H latents that have a data action;
+    (H, B, A) inputs (TD3+BC's behaviour-cloning term on the prior's deterministic action)."""
+    per_t = jnp.mean(jnp.square(mean_action - data_action), axis=(1, 2))  # (H,)
+    return jnp.mean(rho_weights(rho, mean_action.shape[0]) * per_t)
+
+
 def termination_loss(logits: jax.Array, terminated: jax.Array) -> jax.Array:
     """mean BCE(sigmoid(logits), terminated) over (H, B), unweighted as [T]'s episodic mode."""
     return jnp.mean(optax.sigmoid_binary_cross_entropy(logits, terminated))
