@@ -8,7 +8,7 @@ circuit is one of its test tracks. `--write` replaces the table between the mark
 reference/env.md; without it nothing is written. `--only` runs some labels (a partial run
 is printed, not written).
 
-    python reference/driver_laps.py --tracks-dir ../shared/tracks [--dynamics ode] [--write]
+    python reference/driver_laps.py --tracks-dir TUMFTM_DIR [--dynamics ode] [--write]
 """
 
 from __future__ import annotations

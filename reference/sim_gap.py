@@ -10,7 +10,7 @@ three ways (issue 5):
    setting that still finishes on the ODE ("tuned on the ODE at the limit") run on the target.
 3. Steady-state handling: lateral g versus steering-wheel angle at 60, 120, 200 km/h.
 
-    python reference/sim_gap.py [--tracks-dir ../shared/tracks] [--jobs 2] [--quick]
+    python reference/sim_gap.py [--tracks-dir TUMFTM_DIR] [--jobs 2] [--quick]
                                 [--laps-cache FILE]
 
 --quick runs a reduced version (2 tracks, fewer sequences) for a smoke check, and prints it

@@ -1,6 +1,6 @@
 """The 125-channel ACGym observation (Appendix B.3; ACGym `get_obs`), as one table of data.
 
-Layout (reference/env.md has the full table; ../shared/spec/acgym_interface.md section 1):
+Layout (reference/env.md has the full table, from ACGym's public code `get_obs`):
 
 | idx     | n  | content                                                  |
 |---------|----|----------------------------------------------------------|

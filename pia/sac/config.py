@@ -1,5 +1,6 @@
 """SAC hyperparameters: Table 15 of the paper (G.1) plus the discor.pytorch defaults it leaves
-implicit (../shared/spec/baselines.md section 1). One frozen dataclass, one reason per field."""
+implicit (github.com/toshikwa/discor.pytorch; reference/sac.md). One frozen dataclass, one
+reason per field."""
 
 from __future__ import annotations
 

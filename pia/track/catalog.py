@@ -5,7 +5,7 @@ Paper splits (Section 4 "Tasks", Appendix B.1): 1T = {BRN}, 3T = 1T + {MNZ, CHN}
 Test = {IND, RBR, SIL}. The text's 12T names Zandvoort twice (ZAN and NED) while B.1 lists
 Bathurst (AUT) as the twelfth training track; we read ZAN as AUT so that 12T has twelve
 distinct circuits (reference/tracks.md). Six circuits are missing from the TUMFTM database;
-their substitutes are the first choices of ../shared/tracks/SOURCE.md.
+their substitutes are listed, with the reasons, in reference/tracks.md.
 """
 
 from __future__ import annotations

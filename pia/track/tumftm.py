@@ -1,5 +1,5 @@
 """Loader for the TUMFTM racetrack-database CSVs (LGPL-3.0; read from a user folder, never
-copied into this repository). Format: ../shared/tracks/SOURCE.md.
+copied into this repository). Format: github.com/TUMFTM/racetrack-database.
 
 centerlines/<Track>.csv: header `# x_m,y_m,w_tr_right_m,w_tr_left_m`, rows in driving order,
 first point not repeated. racelines/<Track>.csv: header `# x_m,y_m`, same frame and order.
