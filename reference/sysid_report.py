@@ -103,9 +103,8 @@ CarParams and its digest, the fitted values with nominal, std and bounds, the co
 matrix, the loss history, and provenance (sidecar files with SHA-256 and a digest over them,
 code commit, versions, fit settings, tracks). `pia.sysid.params_file.load_car_params(FILE)`
 returns the CarParams; the env runs it as `dynamics=OdeDynamics(params=...)` (make_core /
-RacingEnv accept a Dynamics object). The registry name "ode" alone cannot take a file:
-the env/registry would need e.g. `make_dynamics("ode", params=load_car_params(FILE))` wired
-to a `--dynamics-params FILE` flag (pia/dynamics and pia/env belong to another developer).
+RacingEnv accept a Dynamics object), and the pipeline generates its ODE datasets with it
+through `--buffer.ode_params FILE` (the manifests record the identified car's digest).
 """
 
 
@@ -284,13 +283,26 @@ def document(blob: dict, tel_rows: list, ol: dict, sg: list, cl: list | None, el
     else:
         L += ["| track | target | nominal ODE | gap (%) | identified ODE | gap (%) |",
               "|---|---|---|---|---|---|"]  # fmt: skip
+        gaps = []
         for r in cl:
             g = {m: 100 * (r["target"] - r[m]) / r[m] for m in ("nominal", "identified")}
+            cell = {m: "-" if math.isnan(v) else f"{v:+.1f}" for m, v in g.items()}
             L.append(
                 f"| {r['track']} | {r['target_end']} | {r['nominal_end']} | "
-                f"{g['nominal']:+.1f} | {r['identified_end']} | {g['identified']:+.1f} |"
+                f"{cell['nominal']} | {r['identified_end']} | {cell['identified']} |"
             )
+            if not any(math.isnan(v) for v in g.values()):
+                gaps.append((abs(g["nominal"]), abs(g["identified"])))
         L.append("")
+        if gaps:
+            nom, ide = (float(np.mean(c)) for c in zip(*gaps, strict=True))
+            verdict = "met" if ide <= nom / 2 else "not met"
+            L += [f"Mean |gap| over the {len(gaps)} tracks where the driver laps in all three "
+                  f"models: nominal {nom:.2f} %, identified {ide:.2f} % "
+                  f"({nom / max(ide, 1e-9):.1f}x smaller). Target 2 (issue 19): the gap at "
+                  f"least halved: **{verdict}** on average; per track in the table (a '-' "
+                  "gap: the driver, tuned to the ODE, does not lap the target there).",
+                  ""]  # fmt: skip
     L += ["## Telemetry vs both ODEs", "", "![replay](figures/sysid_replay.png)", ""]
     return "\n".join(L)
 

@@ -4,6 +4,7 @@ track vocabulary)."""
 
 import argparse
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -169,3 +170,28 @@ def test_generated_plus_external_buffer_feeds_the_pretrain_sampler(tmp_path, mon
         (vocab.index("redwood"), SOURCES.index("ode")),
         (vocab.index(USER_TRACK), SOURCES.index("target")),
     }
+
+
+def test_ode_datasets_take_an_identified_parameter_file(tmp_path):
+    """--buffer.ode_params: the ODE dataset is generated with the file's car (its digest in
+    the manifest, not the nominal F3's); a file that is not one is refused before any work."""
+    from pia.dynamics.ode import OdeDynamics
+    from pia.store import Dataset
+    from pia.sysid.params_file import load_car_params
+
+    params = Path(__file__).resolve().parents[1] / "reference" / "sysid_f3_identified.json"
+    run_dir = tmp_path / "run"
+    sizes = ["--buffer.episodes", "1", "--buffer.num_envs", "1", "--buffer.max_episode_steps", "20"]
+    code = cli.main(["build-buffer", "--preset", "smoke", "--run-dir", str(run_dir),
+                     "--buffer.sim_tracks", *sizes,
+                     "--buffer.ode_params", str(params)])  # fmt: skip
+    assert code == 0
+    meta = Dataset.open(run_dir / "datasets" / "ode-redwood").meta
+    identified = OdeDynamics(load_car_params(params)).params_digest()
+    assert meta.dynamics_digest == identified != OdeDynamics().params_digest()
+
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "something else"}')
+    code = cli.main(["build-buffer", "--preset", "smoke", "--run-dir", str(tmp_path / "r2"),
+                     "--buffer.ode_params", str(bad)])  # fmt: skip
+    assert code == 2 and not (tmp_path / "r2").exists()

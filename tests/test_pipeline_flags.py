@@ -16,6 +16,7 @@ BAD = [
     ("--buffer.sim_tracks", ["nowhere"], "not a loadable track"),
     ("--buffer.ode_tracks", ["redwood", "redwood"], "repeats"),
     ("--buffer.ode_dynamics", ["warp"], "choose one of"),
+    ("--buffer.ode_params", ["no/such/params.json"], "not a readable parameter file"),
     ("--buffer.generator", ["ppo"], "choose one of"),
     ("--buffer.episodes", ["0"], ">= 1"),
     ("--buffer.num_envs", ["0"], ">= 1"),

@@ -38,11 +38,25 @@ class DatasetSpec:
     """Dynamics model name of pia.dynamics.registry."""
     fraction: float
     """Share of the dataset's episodes used in B_offline (Appendix F.7)."""
+    params: str = ""
+    """Car parameter file (`buffer.ode_params`) for ODE datasets; '' = the nominal car."""
+
+    def make_dynamics(self):
+        """The registry name, or the dynamics object with the identified car of `params`."""
+        if not self.params:
+            return self.dynamics
+        from pia.dynamics.registry import make_dynamics
+        from pia.sysid.params_file import load_car_params
+
+        return make_dynamics(self.dynamics, params=load_car_params(Path(self.params).expanduser()))
 
 
 def dataset_specs(cfg: BufferConfig) -> list[DatasetSpec]:
     sims = [DatasetSpec("target", t, "target", cfg.sim_fraction) for t in cfg.sim_tracks]
-    odes = [DatasetSpec("ode", t, cfg.ode_dynamics, cfg.ode_fraction) for t in cfg.ode_tracks]
+    odes = [
+        DatasetSpec("ode", t, cfg.ode_dynamics, cfg.ode_fraction, cfg.ode_params)
+        for t in cfg.ode_tracks
+    ]
     return sims + odes
 
 
@@ -213,7 +227,7 @@ def generate_dataset(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -
             num_envs=min(b.num_envs, n),
             vectorization_mode="vector_entry_point",
             track=spec.track,
-            dynamics=spec.dynamics,
+            dynamics=spec.make_dynamics(),
             max_episode_steps=b.max_episode_steps,
             start=mode,
         )
@@ -252,7 +266,7 @@ def _generate_sac(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -> d
         num_envs=b.num_envs,
         vectorization_mode="vector_entry_point",
         track=spec.track,
-        dynamics=spec.dynamics,
+        dynamics=spec.make_dynamics(),
         max_episode_steps=b.max_episode_steps,
         start="mixed",
         mixed_line_prob=b.line_start_fraction,

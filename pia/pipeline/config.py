@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from pia.pipeline.checks import flag, param, validate
@@ -81,6 +82,11 @@ class BufferConfig:
     """Tracks with ODE datasets (PIA-MBRL-ODE adds ODE data of the held-out tracks, Sec. 4.2)."""
     ode_dynamics: str = param("ode", choices=("ode", "ode_simplified"))
     """Dynamics of the synthetic datasets: 'ode' or 'ode_simplified' (Appendix F.9)."""
+    ode_params: str = param("")
+    """Car parameters of the synthetic datasets: a parameter file written by `cli.py sysid
+    fit` (e.g. reference/sysid_f3_identified.json), or '' for the nominal F3 car of Appendix
+    C. Relative paths are relative to the working directory; the dataset manifests record the
+    parameters' digest."""
     generator: str = param("driver", choices=("driver", "sac"))
     """'driver': the reference driver with exploration noise (fast, documented alternative);
     'sac': SAC trained per track and dataset (the paper's generator, Section 4.1)."""
@@ -124,6 +130,16 @@ class BufferConfig:
         validate(self, "buffer")
         for entry in self.datasets:
             parse_dataset(entry)
+        if self.ode_params:
+            from pia.sysid.params_file import load_car_params
+
+            try:
+                load_car_params(Path(self.ode_params).expanduser())
+            except (OSError, ValueError, KeyError, TypeError) as err:
+                raise ValueError(
+                    f"{flag('buffer', 'ode_params')} {self.ode_params!r}: not a readable "
+                    f"parameter file of `cli.py sysid fit` ({err})"
+                ) from None
         if self.generator == "driver":
             for name in ("sim_fraction", "ode_fraction"):
                 if round(getattr(self, name) * self.episodes) < 1:
