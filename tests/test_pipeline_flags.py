@@ -33,7 +33,7 @@ BAD = [
     ("--buffer.ode_fraction", ["0.1"], "keeps no episode"),  # 0.1 of 2 episodes
     ("--buffer.datasets", ["data:2"], "fraction must be in (0, 1]"),
     ("--buffer.datasets", ["data:half"], "not a fraction"),
-    ("--agent.preset", ["huge"], "choose one of ['paper', 'small', 'tiny']"),
+    ("--agent.preset", ["huge"], "choose one of ['cpu', 'paper', 'small', 'tiny']"),
     ("--agent.uncertainty", ["bayes"], "choose one of"),
     ("--agent.task_conditioning", ["some"], "choose one of"),
     ("--agent.batch_size", ["0"], ">= 1"),
