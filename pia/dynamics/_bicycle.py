@@ -65,8 +65,9 @@ def slip_angles(xt: np.ndarray, c: Controls, k: CarConstants, ls: LowSpeed = LOW
 # --- C.5 drivetrain and engine torque ---------------------------------------------------------
 
 
-def engine_rpm(vx_mps: np.ndarray, rpm_per_mps: np.ndarray, k: CarConstants) -> np.ndarray:
-    """C.5: rpm = clip(vx tau / R_w * 60 / 2pi, RPM_min, RPM_max)."""
+def rpm_at_speed(vx_mps: np.ndarray, rpm_per_mps: np.ndarray, k: CarConstants) -> np.ndarray:
+    """C.5: rpm = clip(vx tau / R_w * 60 / 2pi, RPM_min, RPM_max), the gear folded into
+    rpm_per_mps (the public, gear-indexed form is `ode.engine_rpm`)."""
     return np.minimum(np.maximum(vx_mps * rpm_per_mps, k.rpm_min), k.rpm_max)
 
 
@@ -106,7 +107,7 @@ def longitudinal_forces(
     ramp = np.minimum(np.maximum(vx_mps * (1.0 / ls.stop_mps), -1.0), 1.0)
     fx = c.brake_n * ramp  # (2, ...)
     np.negative(fx, out=fx)
-    fx[1] += engine_torque(engine_rpm(vx_mps, c.rpm_per_mps, k), k) * c.drive_gain
+    fx[1] += engine_torque(rpm_at_speed(vx_mps, c.rpm_per_mps, k), k) * c.drive_gain
     return Longitudinal(drag, fx)
 
 
@@ -333,7 +334,7 @@ class BicycleDynamics:
             yaw_rate_radps=xt[5],
             ax_g=ax / g,
             ay_g=ay / g,
-            rpm=engine_rpm(xt[3], c.rpm_per_mps, k),
+            rpm=rpm_at_speed(xt[3], c.rpm_per_mps, k),
             gear=c.gear,
             slip_angle_deg=slip_deg,
             force_feedback=np.clip(ffb, -1.0, 1.0),

@@ -23,10 +23,10 @@ from pia.dynamics._bicycle import (
     derivatives_api,
     longitudinal_forces,
     rigid_body,
+    rpm_at_speed,
     slip_angles,
     step_api,
 )
-from pia.dynamics._bicycle import engine_rpm as _engine_rpm
 from pia.dynamics._car import (
     LOW_SPEED,
     RPM_PER_RADPS,
@@ -43,7 +43,7 @@ def engine_rpm(vx_mps: np.ndarray, gear: np.ndarray, params: CarParams | None = 
     k = car_constants(F3 if params is None else params)
     g = np.clip(np.rint(np.asarray(gear, dtype=np.float64)), 1, len(k.gear_ratios))
     tau = k.gear_ratios[g.astype(np.int64) - 1] * k.final_drive
-    return _engine_rpm(
+    return rpm_at_speed(
         np.asarray(vx_mps, dtype=np.float64), tau * (RPM_PER_RADPS / k.wheel_radius_m), k
     )
 
