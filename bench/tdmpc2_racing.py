@@ -96,6 +96,11 @@ def main() -> None:
     p.add_argument("--out", default=None, help="write the table as JSON here")
     p.add_argument("--uncertainty", default=None, help="plan with this penalty form instead")
     p.add_argument("--uncertainty-coef", type=float, default=None, help="and coefficient")
+    p.add_argument("--max-std", type=float, default=None, help="plan with this MPPI max std")
+    p.add_argument(
+        "--prior-mean", action="store_true", default=None,
+        help="plan from the policy prior's trajectory (TDMPC2Config.prior_mean)",
+    )  # fmt: skip
     args = p.parse_args()
 
     run = Path(args.run_dir)
@@ -121,10 +126,12 @@ def main() -> None:
             for k, v in (
                 ("uncertainty", args.uncertainty),
                 ("uncertainty_coef", args.uncertainty_coef),
+                ("max_std", args.max_std),
+                ("prior_mean", args.prior_mean),
             )
             if v is not None
         }
-        tag = "".join(f" {v}" for v in planner.values())
+        tag = "".join(f" {k}={v}" for k, v in planner.items())
         policies[f"tdmpc2 {name} (MPPI{tag})"] = planner_policy(path, cfg, args.cars, **planner)
         if args.policy_prior:
             policies[f"tdmpc2 {name} (pi)"] = planner_policy(path, cfg, args.cars, True)

@@ -209,6 +209,12 @@ class AgentConfig:
     bc_coef: float = param(0.0, lo=0)
     """Behaviour-cloning weight on the policy prior (TD3+BC's term; 0 = TD-MPC2 as published,
     reference/tdmpc2.md "Behaviour cloning")."""
+    max_std: float = param(2.0, lo=0, lo_open=True)
+    """Initial and largest MPPI sampling std (Table 18: 2); a small one with `prior_mean`
+    keeps the search near the policy prior."""
+    prior_mean: bool = param(False)
+    """Start every MPPI plan from the policy prior's trajectory instead of the last plan's
+    mean (false: TD-MPC2 as published; reference/tdmpc2.md "Planning near the prior")."""
 
     def __post_init__(self) -> None:
         validate(self, "agent")
@@ -277,6 +283,10 @@ class FinetuneConfig:
     """Share of each batch from B_online, in (0, 1) (Algorithm 1 lines 21-23: 50/50)."""
     eval_episodes: int = param(1, lo=1)
     """Episodes of `cli.py eval` (planner without exploration noise)."""
+    actor: str = param("planner", choices=("planner", "prior"))
+    """What drives the finetuning and evaluation episodes: 'planner' (MPPI, the paper) or
+    'prior' (the policy prior alone, official TD-MPC2's `mpc=false`; sampled while
+    finetuning, its mean in evaluation). The updates are the same either way."""
     start: str = param("line", choices=_start_modes)
     """Where episodes start: 'line' (at rest on the start line, every episode: the paper's
     setting), 'mixed' (half of them at a random point of the lap at speed) or 'random'.

@@ -47,6 +47,7 @@ def evaluate(run: RunDir, cfg: RunConfig, checkpoint: Path | None = None) -> dic
                     explore=False,
                     bar=bar,
                     agent=module,
+                    actor=f.actor,
                 )
                 summaries.append({"episode": k, **summary})
     finally:

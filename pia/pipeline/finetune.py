@@ -69,12 +69,16 @@ def episode_seed(cfg: RunConfig, k: int) -> int:
 
 def run_episode(
     env, state, tcfg, track_id: int, source_id: int, seed: int, explore: bool, bar=None,
-    agent=None,
+    agent=None, actor: str = "planner",
 ):  # fmt: skip
-    """Drive one episode with the planner of `agent` (an agent module with pia.tdmpc2's
-    `act` and `initial_mean`; default pia.tdmpc2). Returns (state, transitions, summary)."""
+    """Drive one episode with `agent` (an agent module with pia.tdmpc2's `act`,
+    `act_policy` and `initial_mean`; default pia.tdmpc2): its MPPI planner, or with
+    `actor='prior'` its policy prior alone (FinetuneConfig.actor). Returns (state,
+    transitions, summary)."""
     if agent is None:
         from pia.tdmpc2 import agent
+    if actor not in ("planner", "prior"):
+        raise ValueError(f"actor={actor!r}: choose 'planner' or 'prior'")
 
     obs, info = env.reset(seed=seed)
     mean = agent.initial_mean(tcfg, 1, ACT_DIM)
@@ -82,11 +86,16 @@ def run_episode(
     observations, actions, rewards = [obs], [], []
     terminated = truncated = False
     while not (terminated or truncated):
-        state, out = agent.act(
-            state, tcfg, obs[None], [track_id], [source_id], mean, first, explore=explore
-        )
-        mean, first = np.asarray(out.mean), np.zeros(1, bool)
-        action = np.asarray(out.action, np.float32)[0]
+        if actor == "prior":
+            state, out_action = agent.act_policy(
+                state, tcfg, obs[None], [track_id], [source_id], explore=explore
+            )
+        else:
+            state, out = agent.act(
+                state, tcfg, obs[None], [track_id], [source_id], mean, first, explore=explore
+            )
+            mean, first, out_action = np.asarray(out.mean), np.zeros(1, bool), out.action
+        action = np.asarray(out_action, np.float32)[0]
         obs, reward, terminated, truncated, info = env.step(action)
         observations.append(obs)
         actions.append(action)
@@ -199,6 +208,7 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
                         seed=episode_seed(cfg, k),
                         explore=True,
                         agent=agent,
+                        actor=f.actor,
                     )
                     summary = {"episode": k, **summary}
                     write_json_atomic(_episode_path(run, k), summary)

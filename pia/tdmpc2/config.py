@@ -62,6 +62,12 @@ class TDMPC2Config:
     """Upper clamp and initial value of the sampling std."""
     temperature: float = 0.5
     """MPPI temperature: elite weights are softmax(temperature * value)."""
+    prior_mean: bool = False
+    """MPPI starts every plan from the policy prior's deterministic trajectory (tanh(mu) rolled
+    out through the latent model) instead of the last plan's mean shifted one step (False:
+    [T] and [J]). With a small `max_std` the planner then searches near the prior, where the
+    model was trained, rather than anywhere in [-1, 1]^(H A) (reference/tdmpc2.md,
+    "Planning near the prior")."""
     uncertainty: Literal["tdmpc2", "fowm", "none"] = "tdmpc2"
     """Planning penalty (Section 3.4): 'tdmpc2' = coef * |mean Q| * std_k Q at each predicted
     latent (once per latent), 'fowm' = coef * std_k Q at every (z_t, a_t), 'none'."""

@@ -184,9 +184,16 @@ def plan_one(
     def value_fn(actions, k):
         return estimate_value(params, cfg, z_all, actions, task, k)
 
-    action, mean, std, value = mppi(
-        k_mppi, value_fn, pi_actions, warm_start(prev_mean, is_first), cfg
-    )
+    if cfg.prior_mean:  # the prior's deterministic trajectory (pi without a key: tanh(mu))
+
+        def prior_step(z_t, _):
+            a, _ = wm.pi(params, cfg, z_t, task, None)
+            return wm.next(params, cfg, z_t, a, task), a
+
+        _, init_mean = jax.lax.scan(prior_step, z, None, length=cfg.horizon)  # (H, A)
+    else:
+        init_mean = warm_start(prev_mean, is_first)
+    action, mean, std, value = mppi(k_mppi, value_fn, pi_actions, init_mean, cfg)
     action = action + explore * std[0] * jax.random.normal(k_explore, action.shape)
     return PlanOutput(jnp.clip(action, -1.0, 1.0), mean, std, value)
 
