@@ -15,16 +15,13 @@ Usage: python reference/golden_fowm.py --regen
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pia import checkpoint
+from pia import golden
 from pia.fowm import agent, config, model, planner
 
 OUT = Path(__file__).resolve().parents[1] / "golden" / "fowm"
@@ -92,10 +89,6 @@ def golden_inputs(cfg: config.FOWMConfig) -> dict[str, np.ndarray]:
     }
 
 
-def _flat(tree) -> np.ndarray:
-    return np.concatenate([np.ravel(np.asarray(x)) for x in jax.tree_util.tree_leaves(tree)])
-
-
 def compute_outputs(state: agent.FOWMState, cfg, x: dict) -> dict[str, np.ndarray]:
     """Everything the goldens record, from a state and inputs (also used by the test)."""
     p = state.params
@@ -124,43 +117,30 @@ def compute_outputs(state: agent.FOWMState, cfg, x: dict) -> dict[str, np.ndarra
         "plan_value": out.value,
         "update_pairs": pairs,
         "update_losses": jnp.stack([m[f"fowm/{k}"] for k in LOSS_KEYS]),
-        "update_params": _flat(new.params),
-        "update_target": _flat(new.target),
+        "update_params": golden.flat(new.params),
+        "update_target": golden.flat(new.target),
     }
     return {k: np.asarray(v) for k, v in values.items()}
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--regen", action="store_true", help="overwrite golden/fowm/")
-    args = ap.parse_args()
-    if not args.regen and (OUT / "outputs.npz").exists():
-        sys.exit(f"{OUT} exists; pass --regen to overwrite")
+def build() -> golden.AgentGolden:
+    """The seeded state, inputs and outputs that `--regen` writes."""
     cfg = golden_config()
     state = golden_state(cfg)
     inputs = golden_inputs(cfg)
-    outputs = compute_outputs(state, cfg, inputs)
-    provenance = {
-        "generator": "reference/golden_fowm.py",
-        "commit": checkpoint.git_commit(Path(__file__).parent),
-        "seed": SEED,
-        "config": cfg.to_dict(),
-        "obs_dim": OBS_DIM,
-        "act_dim": ACT_DIM,
-        "note": "update_losses in the order " + ", ".join(LOSS_KEYS) + "; update_params and "
+    return golden.AgentGolden(
+        state=state,
+        config=cfg,
+        inputs=inputs,
+        outputs=compute_outputs(state, cfg, inputs),
+        tolerances=TOLERANCES,
+        seed=SEED,
+        obs_dim=OBS_DIM,
+        act_dim=ACT_DIM,
+        note="update_losses in the order " + ", ".join(LOSS_KEYS) + "; update_params and "
         "update_target are flattened in pytree-leaf order; noise_* are the PlanNoise fields",
-    }
-    checkpoint.save(OUT / "params", state, provenance)
-    np.savez(OUT / "outputs.npz", **{f"in/{k}": v for k, v in inputs.items()}, **outputs)
-    sidecar = {
-        **provenance,
-        "versions": checkpoint.versions(),
-        "inputs": sorted(inputs),
-        "tolerances": TOLERANCES,
-    }
-    (OUT / "outputs.json").write_text(json.dumps(sidecar, indent=2, sort_keys=True) + "\n")
-    print(f"wrote {OUT}: {', '.join(sorted(outputs))}")
+    )
 
 
 if __name__ == "__main__":
-    main()
+    golden.regen_main(OUT, "reference/golden_fowm.py", __doc__, build)

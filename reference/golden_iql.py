@@ -12,16 +12,13 @@ Usage: python reference/golden_iql.py --regen
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pia import checkpoint
+from pia import golden
 from pia.iql import agent, config, nets
 
 OUT = Path(__file__).resolve().parents[1] / "golden" / "iql"
@@ -64,10 +61,6 @@ def golden_inputs(cfg: config.IQLConfig) -> dict[str, np.ndarray]:
     }
 
 
-def _flat(tree) -> np.ndarray:
-    return np.concatenate([np.ravel(np.asarray(x)) for x in jax.tree_util.tree_leaves(tree)])
-
-
 def compute_outputs(state: agent.IQLState, cfg, x: dict) -> dict[str, np.ndarray]:
     """Everything the goldens record, from a state and inputs (also used by the test)."""
     mean, log_std = nets.actor(state.actor, x["obs"], cfg.log_std_min, cfg.log_std_max)
@@ -89,43 +82,30 @@ def compute_outputs(state: agent.IQLState, cfg, x: dict) -> dict[str, np.ndarray
         "update_actor_loss": m["iql/actor_loss"],
         "update_critic_loss": m["iql/critic_loss"],
         "update_target_mean": m["iql/target_mean"],
-        "update_value_params": _flat(new.value),
-        "update_critic_params": _flat(new.critic),
-        "update_actor_params": _flat(new.actor),
+        "update_value_params": golden.flat(new.value),
+        "update_critic_params": golden.flat(new.critic),
+        "update_actor_params": golden.flat(new.actor),
     }
     return {k: np.asarray(v) for k, v in values.items()}
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--regen", action="store_true", help="overwrite golden/iql/")
-    args = ap.parse_args()
-    if not args.regen and (OUT / "outputs.npz").exists():
-        sys.exit(f"{OUT} exists; pass --regen to overwrite")
+def build() -> golden.AgentGolden:
+    """The seeded state, inputs and outputs that `--regen` writes."""
     cfg = golden_config()
     state = golden_state(cfg)
     inputs = golden_inputs(cfg)
-    outputs = compute_outputs(state, cfg, inputs)
-    provenance = {
-        "generator": "reference/golden_iql.py",
-        "commit": checkpoint.git_commit(Path(__file__).parent),
-        "seed": SEED,
-        "config": cfg.to_dict(),
-        "obs_dim": OBS_DIM,
-        "act_dim": ACT_DIM,
-        "note": "update_*_params are the updated parameters flattened in pytree-leaf order",
-    }
-    checkpoint.save(OUT / "params", state, provenance)
-    np.savez(OUT / "outputs.npz", **{f"in/{k}": v for k, v in inputs.items()}, **outputs)
-    sidecar = {
-        **provenance,
-        "versions": checkpoint.versions(),
-        "inputs": sorted(inputs),
-        "tolerances": TOLERANCES,
-    }
-    (OUT / "outputs.json").write_text(json.dumps(sidecar, indent=2, sort_keys=True) + "\n")
-    print(f"wrote {OUT}: {', '.join(sorted(outputs))}")
+    return golden.AgentGolden(
+        state=state,
+        config=cfg,
+        inputs=inputs,
+        outputs=compute_outputs(state, cfg, inputs),
+        tolerances=TOLERANCES,
+        seed=SEED,
+        obs_dim=OBS_DIM,
+        act_dim=ACT_DIM,
+        note="update_*_params are the updated parameters flattened in pytree-leaf order",
+    )
 
 
 if __name__ == "__main__":
-    main()
+    golden.regen_main(OUT, "reference/golden_iql.py", __doc__, build)

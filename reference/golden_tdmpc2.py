@@ -12,17 +12,13 @@ goldens trivial). Usage: python reference/golden_tdmpc2.py --regen
 
 from __future__ import annotations
 
-import argparse
-import json
-import subprocess
-import sys
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pia import checkpoint
+from pia import golden
 from pia.tdmpc2 import config, planner
 from pia.tdmpc2 import world_model as wm
 
@@ -114,45 +110,22 @@ def compute_outputs(params: dict, cfg: config.TDMPC2Config, x: dict) -> dict[str
     return {k: np.asarray(v) for k, v in values.items()}
 
 
-def _commit() -> str:
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--regen", action="store_true", help="overwrite golden/tdmpc2/")
-    args = ap.parse_args()
-    if not args.regen and (OUT / "outputs.npz").exists():
-        sys.exit(f"{OUT} exists; pass --regen to overwrite")
+def build() -> golden.AgentGolden:
+    """The seeded params, inputs and outputs that `--regen` writes."""
     cfg = golden_config()
     params = golden_params(cfg)
     inputs = golden_inputs()
-    outputs = compute_outputs(params, cfg, inputs)
-    provenance = {
-        "generator": "reference/golden_tdmpc2.py",
-        "commit": _commit(),
-        "seed": SEED,
-        "config": cfg.to_dict(),
-        "obs_dim": OBS_DIM,
-        "act_dim": ACT_DIM,
-    }
-    checkpoint.save(OUT / "params", params, provenance)
-    OUT.mkdir(parents=True, exist_ok=True)
-    np.savez(OUT / "outputs.npz", **{f"in/{k}": v for k, v in inputs.items()}, **outputs)
-    sidecar = {
-        **provenance,
-        "versions": checkpoint.versions(),
-        "inputs": sorted(inputs),
-        "tolerances": TOLERANCES,
-    }
-    (OUT / "outputs.json").write_text(json.dumps(sidecar, indent=2, sort_keys=True) + "\n")
-    print(f"wrote {OUT}: {', '.join(sorted(outputs))}")
+    return golden.AgentGolden(
+        state=params,
+        config=cfg,
+        inputs=inputs,
+        outputs=compute_outputs(params, cfg, inputs),
+        tolerances=TOLERANCES,
+        seed=SEED,
+        obs_dim=OBS_DIM,
+        act_dim=ACT_DIM,
+    )
 
 
 if __name__ == "__main__":
-    main()
+    golden.regen_main(OUT, "reference/golden_tdmpc2.py", __doc__, build)
