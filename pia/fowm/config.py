@@ -7,14 +7,15 @@ each field with its source and every difference. Derived sizes are properties.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
+
+from pia.frozen_config import FrozenConfig
 
 TASK_CONDITIONING = ("all", "none")
 
 
 @dataclass(frozen=True)
-class FOWMConfig:
+class FOWMConfig(FrozenConfig):
     """TOLD world model (TD-MPC v1), IQL-style value learning, AWR policy, MPPI planner."""
 
     # --- architecture (Table 17; [F] helper.py) ---
@@ -126,21 +127,6 @@ class FOWMConfig:
     def task_dim(self) -> int:
         """Width of the one-hot conditioning vector (0 without task conditioning)."""
         return self.num_tracks + self.num_sources if self.task_conditioning == "all" else 0
-
-    def replace(self, **changes) -> FOWMConfig:
-        return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> FOWMConfig:
-        """Rebuild from `to_dict` output; unknown keys are an error (schema mismatch)."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ValueError(f"unknown FOWMConfig fields {unknown}")
-        return cls(**d)
 
 
 def paper() -> FOWMConfig:

@@ -6,14 +6,15 @@ One frozen dataclass, a reason per field; presets `paper`, `default` and `tiny`.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
+
+from pia.frozen_config import FrozenConfig
 
 LR_SCHEDULES = ("cosine", "constant")
 
 
 @dataclass(frozen=True)
-class IQLConfig:
+class IQLConfig(FrozenConfig):
     """Implicit Q-learning: expectile V, twin Q on r + gamma V(s'), AWR Gaussian policy."""
 
     hidden: tuple[int, ...] = (256, 256, 256)
@@ -66,21 +67,6 @@ class IQLConfig:
             raise ValueError("need temperature >= 0 and max_weight > 0")
         if self.log_std_min > self.log_std_max:
             raise ValueError("log_std_min > log_std_max")
-
-    def replace(self, **changes) -> IQLConfig:
-        return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> IQLConfig:
-        """Inverse of `to_dict` (JSON lists back to tuples); unknown keys are an error."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ValueError(f"unknown IQLConfig fields {unknown}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
 def paper() -> IQLConfig:

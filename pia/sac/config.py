@@ -4,12 +4,13 @@ reason per field."""
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
+
+from pia.frozen_config import FrozenConfig
 
 
 @dataclass(frozen=True)
-class SACConfig:
+class SACConfig(FrozenConfig):
     """Soft actor-critic with n-step returns, two Q functions and automatic entropy tuning."""
 
     batch_size: int = 128
@@ -69,19 +70,6 @@ class SACConfig:
             raise ValueError(f"tau must be in (0, 1], got {self.tau}")
         if self.start_steps < 0:
             raise ValueError(f"start_steps must be >= 0, got {self.start_steps}")
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> SACConfig:
-        """Inverse of `to_dict` (JSON turns tuples into lists); unknown keys are an error."""
-        fields = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - fields
-        if unknown:
-            raise ValueError(f"unknown SACConfig fields: {sorted(unknown)}")
-        d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        return cls(**d)
 
 
 PAPER = SACConfig()

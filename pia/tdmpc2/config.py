@@ -6,9 +6,10 @@ every difference). Derived sizes are properties and never written back.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Literal
+
+from pia.frozen_config import FrozenConfig
 
 UNCERTAINTY_FORMS = ("tdmpc2", "fowm", "none")
 TASK_CONDITIONING = ("all", "none")
@@ -16,7 +17,7 @@ ENTROPY_FORMS = ("squashed", "gaussian")
 
 
 @dataclass(frozen=True)
-class TDMPC2Config:
+class TDMPC2Config(FrozenConfig):
     """Hyperparameters of the world model, the MPPI planner and the update (Table 18)."""
 
     # --- architecture (Table 18, "Architecture (5M)") ---
@@ -162,22 +163,6 @@ class TDMPC2Config:
     def num_policy_samples(self) -> int:
         """Trajectories drawn from the Gaussian (the rest of the population)."""
         return self.num_samples - self.num_pi_trajs
-
-    def replace(self, **changes) -> TDMPC2Config:
-        """A copy with `changes` applied (validated again)."""
-        return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> TDMPC2Config:
-        """Rebuild from `to_dict` output; unknown keys are an error (schema mismatch)."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ValueError(f"unknown TDMPC2Config fields {unknown}")
-        return cls(**d)
 
 
 def paper() -> TDMPC2Config:
