@@ -22,6 +22,8 @@ import numpy as np
 import optax
 
 from pia import checkpoint
+from pia.arrays import finite, int_ids
+from pia.arrays import initial_mean as initial_mean  # part of the agent API (act, run_episode)
 from pia.fowm import losses, model
 from pia.fowm.config import FOWMConfig
 from pia.fowm.planner import PlanOutput, draw_noise_batch, plan
@@ -188,28 +190,6 @@ update_jit = jax.jit(_update_traced, static_argnames="cfg")
 update_many_jit = jax.jit(_update_many_traced, static_argnames="cfg")
 
 
-def _ids(name: str, ids, size: int, shape: tuple[int, ...]) -> np.ndarray:
-    ids = np.asarray(ids)
-    if ids.shape != shape or not np.issubdtype(ids.dtype, np.integer):
-        raise ValueError(
-            f"{name} must be an integer array of shape {shape}, got {ids.dtype}{ids.shape}"
-        )
-    if ids.size and (ids.min() < 0 or ids.max() >= size):
-        raise ValueError(f"{name} out of range [0, {size}): min {ids.min()}, max {ids.max()}")
-    return ids.astype(np.int32)
-
-
-def _finite(name: str, x, shape: tuple[int, ...]) -> np.ndarray:
-    x = np.asarray(x, dtype=np.float32)
-    if x.shape != shape:
-        raise ValueError(f"{name} has shape {x.shape}, expected {shape}")
-    bad = ~np.isfinite(x)
-    if bad.any():
-        first = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ValueError(f"{name} has {int(bad.sum())} non-finite values (first at {first})")
-    return x
-
-
 def _task_ids(cfg: FOWMConfig, batch: dict, shape: tuple[int, ...]) -> dict:
     """Checked ids when conditioning on the task; zeros (unused) otherwise."""
     if cfg.task_conditioning == "none":
@@ -219,8 +199,8 @@ def _task_ids(cfg: FOWMConfig, batch: dict, shape: tuple[int, ...]) -> dict:
     if missing:
         raise ValueError(f"task_conditioning='all' needs {missing}")
     return {
-        "track_id": _ids("track_id", batch["track_id"], cfg.num_tracks, shape),
-        "source_id": _ids("source_id", batch["source_id"], cfg.num_sources, shape),
+        "track_id": int_ids("track_id", batch["track_id"], cfg.num_tracks, shape),
+        "source_id": int_ids("source_id", batch["source_id"], cfg.num_sources, shape),
     }
 
 
@@ -234,10 +214,10 @@ def check_batch(batch: dict, cfg: FOWMConfig, obs_dim: int, act_dim: int, lead=(
     B = np.shape(batch["obs"])[n] if np.ndim(batch["obs"]) == n + 3 else -1
     H = cfg.horizon
     return {
-        "obs": _finite("obs", batch["obs"], (*lead, B, H + 1, obs_dim)),
-        "action": np.clip(_finite("action", batch["action"], (*lead, B, H, act_dim)), -1, 1),
-        "reward": _finite("reward", batch["reward"], (*lead, B, H)),
-        "terminated": _finite("terminated", batch["terminated"], (*lead, B, H)),
+        "obs": finite("obs", batch["obs"], (*lead, B, H + 1, obs_dim)),
+        "action": np.clip(finite("action", batch["action"], (*lead, B, H, act_dim)), -1, 1),
+        "reward": finite("reward", batch["reward"], (*lead, B, H)),
+        "terminated": finite("terminated", batch["terminated"], (*lead, B, H)),
         **_task_ids(cfg, batch, (*lead, B)),
     }
 
@@ -261,14 +241,9 @@ def _obs_and_task(cfg: FOWMConfig, obs_dim: int, obs, track_id, source_id):
     """Checked (E, D) observations and their (E, T) task vectors."""
     obs = np.asarray(obs, np.float32)
     E = obs.shape[0] if obs.ndim == 2 else -1
-    obs = _finite("obs", obs, (E, obs_dim))
+    obs = finite("obs", obs, (E, obs_dim))
     ids = _task_ids(cfg, {"track_id": track_id, "source_id": source_id}, (E,))
     return obs, model.task_vector(cfg, ids["track_id"], ids["source_id"])
-
-
-def initial_mean(cfg: FOWMConfig, num_envs: int, act_dim: int) -> np.ndarray:
-    """(E, H, A) zeros: the warm start before the first plan."""
-    return np.zeros((num_envs, cfg.horizon, act_dim), np.float32)
 
 
 def act(
@@ -293,7 +268,7 @@ def act(
     obs_dim, act_dim = dims(state, cfg)
     obs, task = _obs_and_task(cfg, obs_dim, obs, track_id, source_id)
     E = obs.shape[0]
-    prev_mean = _finite("prev_mean", prev_mean, (E, cfg.horizon, act_dim))
+    prev_mean = finite("prev_mean", prev_mean, (E, cfg.horizon, act_dim))
     is_first = np.asarray(is_first, bool).reshape(E)
     key, k_plan = jax.random.split(state.key)
     noise = draw_noise_batch(k_plan, cfg, E, act_dim)

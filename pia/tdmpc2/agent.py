@@ -16,6 +16,8 @@ import numpy as np
 import optax
 
 from pia import checkpoint
+from pia.arrays import finite, int_ids
+from pia.arrays import initial_mean as initial_mean  # part of the agent API (act, run_episode)
 from pia.tdmpc2 import losses
 from pia.tdmpc2 import world_model as wm
 from pia.tdmpc2.config import TDMPC2Config
@@ -208,28 +210,6 @@ def _update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2S
 update_jit = jax.jit(_update, static_argnames="cfg", donate_argnames="state")
 
 
-def _ids(name: str, ids, size: int, n: int) -> np.ndarray:
-    ids = np.asarray(ids)
-    if ids.shape != (n,) or not np.issubdtype(ids.dtype, np.integer):
-        raise ValueError(
-            f"{name} must be an integer array of shape ({n},), got {ids.dtype}{ids.shape}"
-        )
-    if ids.size and (ids.min() < 0 or ids.max() >= size):
-        raise ValueError(f"{name} out of range [0, {size}): min {ids.min()}, max {ids.max()}")
-    return ids.astype(np.int32)
-
-
-def _finite(name: str, x, shape: tuple[int, ...]) -> np.ndarray:
-    x = np.asarray(x, dtype=np.float32)
-    if x.shape != shape:
-        raise ValueError(f"{name} has shape {x.shape}, expected {shape}")
-    bad = ~np.isfinite(x)
-    if bad.any():
-        first = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ValueError(f"{name} has {int(bad.sum())} non-finite values (first at {first})")
-    return x
-
-
 def check_batch(batch: dict, cfg: TDMPC2Config, obs_dim: int, act_dim: int) -> dict:
     """Validate a SequenceSampler batch and cast it: clear errors instead of silent garbage."""
     required = ("obs", "action", "reward", "terminated", "track_id", "source_id")
@@ -239,12 +219,12 @@ def check_batch(batch: dict, cfg: TDMPC2Config, obs_dim: int, act_dim: int) -> d
     B = np.shape(batch["obs"])[0] if np.ndim(batch["obs"]) == 3 else -1
     H = cfg.horizon
     return {
-        "obs": _finite("obs", batch["obs"], (B, H + 1, obs_dim)),
-        "action": np.clip(_finite("action", batch["action"], (B, H, act_dim)), -1.0, 1.0),
-        "reward": _finite("reward", batch["reward"], (B, H)),
-        "terminated": _finite("terminated", batch["terminated"], (B, H)),
-        "track_id": _ids("track_id", batch["track_id"], cfg.num_tracks, B),
-        "source_id": _ids("source_id", batch["source_id"], cfg.num_sources, B),
+        "obs": finite("obs", batch["obs"], (B, H + 1, obs_dim)),
+        "action": np.clip(finite("action", batch["action"], (B, H, act_dim)), -1.0, 1.0),
+        "reward": finite("reward", batch["reward"], (B, H)),
+        "terminated": finite("terminated", batch["terminated"], (B, H)),
+        "track_id": int_ids("track_id", batch["track_id"], cfg.num_tracks, (B,)),
+        "source_id": int_ids("source_id", batch["source_id"], cfg.num_sources, (B,)),
     }
 
 
@@ -262,18 +242,13 @@ def _obs_and_task(cfg: TDMPC2Config, obs_dim: int, obs, track_id, source_id):
     """Checked (E, D) float32 observations and their (E, task_dim) conditioning vectors."""
     obs = np.asarray(obs, np.float32)
     E = obs.shape[0] if obs.ndim == 2 else -1
-    obs = _finite("obs", obs, (E, obs_dim))
+    obs = finite("obs", obs, (E, obs_dim))
     task = wm.task_vector(
         cfg,
-        _ids("track_id", track_id, cfg.num_tracks, E),
-        _ids("source_id", source_id, cfg.num_sources, E),
+        int_ids("track_id", track_id, cfg.num_tracks, (E,)),
+        int_ids("source_id", source_id, cfg.num_sources, (E,)),
     )
     return obs, task
-
-
-def initial_mean(cfg: TDMPC2Config, num_envs: int, act_dim: int) -> np.ndarray:
-    """(E, H, A) zeros: the warm start before the first plan."""
-    return np.zeros((num_envs, cfg.horizon, act_dim), np.float32)
 
 
 def act(
@@ -298,7 +273,7 @@ def act(
     obs_dim, act_dim = dims(state, cfg)
     obs, task = _obs_and_task(cfg, obs_dim, obs, track_id, source_id)
     E = obs.shape[0]
-    prev_mean = _finite("prev_mean", prev_mean, (E, cfg.horizon, act_dim))
+    prev_mean = finite("prev_mean", prev_mean, (E, cfg.horizon, act_dim))
     is_first = np.asarray(is_first, bool).reshape(E)
     key, k_plan = jax.random.split(state.key)
     out = plan(state.params, cfg, obs, task, prev_mean, is_first, jnp.float32(explore), k_plan)
