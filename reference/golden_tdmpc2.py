@@ -3,9 +3,12 @@
 Writes, with the `tiny` preset and seed 0:
 - golden/tdmpc2/params.{npz,json}: the initial parameters (pia.checkpoint format), so a port
   can load the very same weights;
-- golden/tdmpc2/outputs.{npz,json}: fixed inputs and the outputs of encode, next, reward
-  (logits and decoded), Q (all heads, logits and decoded), pi (deterministic and sampled) and
-  plan (action, mean, std, value), with a JSON sidecar of provenance and tolerances.
+- golden/tdmpc2/outputs.{npz,json}: fixed inputs, among them *every random number* of the
+  sampled pi and of the plan call as arrays (`pi_eps`; `noise_*`: the planner.PlanNoise fields
+  per environment), so a port in another framework reproduces them without JAX's PRNG; and
+  the outputs of encode, next, reward (logits and decoded), Q (all heads, logits and
+  decoded), pi (deterministic and sampled) and plan (action, mean, std, value), with a JSON
+  sidecar of provenance and tolerances.
 The Q and reward output layers are re-drawn (they are zero at init, which would make the
 goldens trivial). Usage: python reference/golden_tdmpc2.py --regen
 """
@@ -24,6 +27,7 @@ from pia.tdmpc2 import world_model as wm
 
 OUT = Path(__file__).resolve().parents[1] / "golden" / "tdmpc2"
 SEED, OBS_DIM, ACT_DIM, BATCH = 0, 6, 2, 4
+NOISE_FIELDS = planner.PlanNoise._fields
 TOLERANCES = {
     "z": {"atol": 1e-6, "unit": "simplex weight", "reason": "float32 matmul + softmax"},
     "z_next": {"atol": 1e-6, "unit": "simplex weight", "reason": "float32 matmul + softmax"},
@@ -32,7 +36,7 @@ TOLERANCES = {
     "q_logits": {"atol": 1e-5, "unit": "logit", "reason": "float32 3-layer MLP"},
     "q": {"atol": 1e-5, "unit": "value", "reason": "decoded logits"},
     "pi_mean_action": {"atol": 1e-6, "unit": "action in [-1, 1]", "reason": "float32 MLP"},
-    "pi_action": {"atol": 1e-6, "unit": "action in [-1, 1]", "reason": "fixed-key noise"},
+    "pi_action": {"atol": 1e-6, "unit": "action in [-1, 1]", "reason": "stored noise"},
     "pi_log_prob": {"atol": 1e-4, "unit": "nat", "reason": "sum over A of logs"},
     "plan_action": {
         "atol": 1e-5,
@@ -68,9 +72,16 @@ def golden_inputs() -> dict[str, np.ndarray]:
         "source_id": np.array([0, 1, 0, 1], np.int32),
         "prev_mean": rng.uniform(-1, 1, size=(BATCH, 3, ACT_DIM)).astype(np.float32),
         "is_first": np.array([True, False, True, False]),
-        "pi_key": np.asarray(jax.random.PRNGKey(SEED + 2)),
-        "plan_key": np.asarray(jax.random.PRNGKey(SEED + 3)),
+        # the noise as arrays, not PRNG keys, so a port reproduces pi and plan without JAX
+        "pi_eps": np.asarray(jax.random.normal(jax.random.PRNGKey(SEED + 2), (BATCH, ACT_DIM))),
+        **{f"noise_{k}": np.asarray(v) for k, v in zip(NOISE_FIELDS, _plan_noise(), strict=True)},
     }
+
+
+def _plan_noise() -> planner.PlanNoise:
+    """One PlanNoise per environment (leading axis BATCH), as `planner.plan` draws it."""
+    keys = jax.random.split(jax.random.PRNGKey(SEED + 3), BATCH)
+    return jax.vmap(lambda k: planner.draw_noise(k, golden_config(), ACT_DIM))(keys)
 
 
 def compute_outputs(params: dict, cfg: config.TDMPC2Config, x: dict) -> dict[str, np.ndarray]:
@@ -81,16 +92,10 @@ def compute_outputs(params: dict, cfg: config.TDMPC2Config, x: dict) -> dict[str
     r_logits = wm.reward(params, cfg, z, x["action"], task)
     q_logits = wm.Q(params["q"], cfg, z, x["action"], task)
     a_mean, _ = wm.pi(params, cfg, z, task, None)
-    a, info = wm.pi(params, cfg, z, task, jnp.asarray(x["pi_key"]))
-    out = planner.plan(
-        params,
-        cfg,
-        x["obs"],
-        task,
-        x["prev_mean"],
-        x["is_first"],
-        jnp.float32(1.0),
-        jnp.asarray(x["plan_key"]),
+    a, info = wm.pi_with_noise(params, cfg, z, task, jnp.asarray(x["pi_eps"]))
+    noise = planner.PlanNoise(*(jnp.asarray(x[f"noise_{k}"]) for k in NOISE_FIELDS))
+    out = planner.plan_with_noise(
+        params, cfg, x["obs"], task, x["prev_mean"], x["is_first"], jnp.float32(1.0), noise
     )
     values = {
         "z": z,

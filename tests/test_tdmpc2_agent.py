@@ -132,13 +132,18 @@ def test_mppi_finds_the_optimum_of_a_toy_model():
     cfg = preset("small", num_samples=256, num_elites=32, num_pi_trajs=8)
     goal = jnp.array([0.6, -0.4])
 
-    def value_fn(actions, key):  # (H, N, A) -> (N,)
+    def value_fn(actions, noise):  # (H, N, A) -> (N,); this toy value uses no noise
         z = jnp.cumsum(actions, axis=0)
         return -jnp.sum((z - goal) ** 2, axis=(0, 2))
 
     pi_actions = jnp.zeros((cfg.horizon, cfg.num_pi_trajs, 2))
-    run = jax.jit(lambda k: planner.mppi(k, value_fn, pi_actions, jnp.zeros((3, 2)), cfg))
-    action, mean, std, value = run(jax.random.PRNGKey(0))
+    noise = planner.draw_noise(jax.random.PRNGKey(0), cfg, 2)
+    run = jax.jit(
+        lambda n: planner.mppi(
+            value_fn, n.pairs, pi_actions, jnp.zeros((3, 2)), n.gauss, n.gumbel, cfg
+        )
+    )
+    action, mean, std, value = run(noise)
     np.testing.assert_allclose(mean[0], goal, atol=0.05)
     np.testing.assert_allclose(mean[1:], 0.0, atol=0.1)
     np.testing.assert_allclose(action, goal, atol=0.15)

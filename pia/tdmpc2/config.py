@@ -160,7 +160,7 @@ class TDMPC2Config(FrozenConfig):
         return self.num_tracks + self.num_sources if self.task_conditioning == "all" else 0
 
     @property
-    def num_policy_samples(self) -> int:
+    def num_gaussian(self) -> int:
         """Trajectories drawn from the Gaussian (the rest of the population)."""
         return self.num_samples - self.num_pi_trajs
 

@@ -131,8 +131,20 @@ class PolicyInfo(NamedTuple):
 def pi(
     params: dict, cfg: TDMPC2Config, z: jax.Array, task: jax.Array, key: jax.Array | None
 ) -> tuple[jax.Array, PolicyInfo]:
-    """Policy prior: a = tanh(mu + sigma * eps), eps ~ N(0, I); deterministic tanh(mu) if
-    `key` is None.
+    """Policy prior: a = tanh(mu + sigma * eps), eps ~ N(0, I) drawn from `key`;
+    deterministic tanh(mu) if `key` is None. `pi_with_noise` takes eps itself."""
+    if key is None:
+        return pi_with_noise(params, cfg, z, task, None)
+    lead = jnp.broadcast_shapes(jnp.shape(z)[:-1], jnp.shape(task)[:-1])
+    shape = (*lead, params["pi"][-1]["b"].shape[-1] // 2)  # (..., A)
+    return pi_with_noise(params, cfg, z, task, jax.random.normal(key, shape))
+
+
+def pi_with_noise(
+    params: dict, cfg: TDMPC2Config, z: jax.Array, task: jax.Array, eps: jax.Array | None
+) -> tuple[jax.Array, PolicyInfo]:
+    """`pi` with its standard-normal noise eps (..., A) given (None: tanh(mu)), so a port
+    reproduces a sampled action without JAX's PRNG.
 
     `scaled_entropy` follows current [T]: its entropy_scale cancels the tanh correction, leaving
     -A * (Gaussian log-prob) (reference/tdmpc2.md).
@@ -140,7 +152,7 @@ def pi(
     out = nets.mlp(params["pi"], _cat(z, task))
     mean, raw_log_std = jnp.split(out, 2, axis=-1)
     log_std = squash_log_std(raw_log_std, cfg.log_std_min, cfg.log_std_max)
-    eps = jnp.zeros_like(mean) if key is None else jax.random.normal(key, mean.shape)
+    eps = jnp.zeros_like(mean) if eps is None else eps
     gauss_lp = gaussian_logprob(eps, log_std)
     action = jnp.tanh(mean + jnp.exp(log_std) * eps)
     log_prob = gauss_lp - tanh_log_det(action)
