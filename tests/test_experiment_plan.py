@@ -107,3 +107,16 @@ def test_bad_flags_and_seeds_are_refused_naming_them(tmp_path):
         make_plan(EXPERIMENTS["tiny"], tmp_path, methods=("fowm",))
     with pytest.raises(ValueError, match="--preset 'huge'"):
         make_plan(EXPERIMENTS["tiny"], tmp_path, preset="huge")
+
+
+def test_run_cells_reference_both_datasets_of_the_sac_plus_driver_generator(tmp_path):
+    """A preset with `buffer.generator sac+driver` (default) makes two datasets per dataset
+    cell; every run cell lists both, and the SAC-only generator one."""
+    for flags, per_cell in (((), 2), (("--buffer.generator", "sac"), 1)):
+        exp = replace(EXPERIMENTS["tiny"], flags=flags)
+        plan = make_plan(exp, tmp_path / str(per_cell), preset="default")
+        run0 = next(c for c in plan.cells if c.kind == "run" and c.seed == 0)
+        start = run0.argv.index("--buffer.datasets") + 1
+        entries = [a for a in run0.argv[start:] if "/datasets/" in a]
+        assert len(entries) == per_cell * len(run0.needs)
+        assert sum(e.endswith("-driver") for e in entries) == (per_cell - 1) * len(run0.needs)

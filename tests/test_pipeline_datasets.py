@@ -195,3 +195,27 @@ def test_ode_datasets_take_an_identified_parameter_file(tmp_path):
     code = cli.main(["build-buffer", "--preset", "smoke", "--run-dir", str(tmp_path / "r2"),
                      "--buffer.ode_params", str(bad)])  # fmt: skip
     assert code == 2 and not (tmp_path / "r2").exists()
+
+
+def test_sac_plus_driver_generator_builds_both_datasets_per_track(tmp_path):
+    """`buffer.generator sac+driver`: per (source, track) the SAC dataset, the very one the
+    'sac' generator makes (same seed, same fingerprint), and the driver's beside it."""
+    common = ["--preset", "smoke", "--buffer.sac_steps", "60"]
+    both, sac = tmp_path / "both", tmp_path / "sac"
+    assert cli.main(["build-buffer", *common, "--run-dir", str(both),
+                     "--buffer.generator", "sac+driver"]) == 0  # fmt: skip
+    assert cli.main(["build-buffer", *common, "--run-dir", str(sac),
+                     "--buffer.generator", "sac"]) == 0  # fmt: skip
+    entries = json.loads((both / "buffer.json").read_text())["datasets"]
+    assert [e["path"] for e in entries] == [
+        "datasets/target-alder", "datasets/ode-redwood",
+        "datasets/target-alder-driver", "datasets/ode-redwood-driver",
+    ]  # fmt: skip
+    sac_only = json.loads((sac / "buffer.json").read_text())["datasets"]
+    assert [e["fingerprint"] for e in entries[:2]] == [e["fingerprint"] for e in sac_only]
+    for entry in entries:
+        meta = json.loads((both / entry["path"] / "manifest.json").read_text())["meta"]
+        is_driver = entry["path"].endswith("-driver")
+        assert meta["policy"].startswith("reference_driver") == is_driver
+        assert entry["episodes"] == (2 if is_driver else entry["episodes"]) > 0
+    assert len(open_offline(RunDir(both), 0, SOURCES)) == 4

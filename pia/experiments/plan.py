@@ -24,6 +24,7 @@ from pathlib import Path
 
 from pia.experiments.definitions import Experiment, Row, Task
 from pia.experiments.methods import MethodUnavailable, method_command
+from pia.pipeline.buffer import dataset_names
 from pia.pipeline.config import MAX_SEED
 from pia.pipeline.fingerprint import digest
 
@@ -91,6 +92,16 @@ def _section_flags(flags: tuple[str, ...], sections: tuple[str, ...]) -> list[st
         if keep:
             out.append(item)
     return out
+
+
+def _buffer_generator(preset: str, data_flags: list[str]) -> str:
+    """`buffer.generator` of the dataset cells: the experiment's flag, else the preset's."""
+    if "--buffer.generator" in data_flags:
+        return data_flags[data_flags.index("--buffer.generator") + 1]
+    from pia.commands.pipeline import builtin_presets
+
+    presets = builtin_presets()
+    return presets[preset].buffer.generator if preset in presets else "driver"
 
 
 def _dataset_seed(seed: int, source: str, track: str, dynamics: str) -> int:
@@ -181,6 +192,7 @@ def make_plan(
     root = Path(root).expanduser().resolve()
     seed_list = tuple(range(n_seeds))
     data_flags = _section_flags(exp.flags, ("buffer", "agent"))
+    generator = _buffer_generator(preset, data_flags)
     datasets: dict[str, Cell] = {}
 
     def dataset_cell(source: str, track: str, dynamics: str, seed: int) -> Cell:
@@ -210,8 +222,9 @@ def make_plan(
                 for source, track, dyn, frac in specs:
                     dcell = dataset_cell(source, track, dyn, seed)
                     needs.append(dcell.id)
-                    rel = f"{dcell.id}/datasets/{source}-{track}"
-                    entries.append(rel if frac >= 1.0 else f"{rel}:{frac:g}")
+                    for name in dataset_names(source, track, generator):
+                        rel = f"{dcell.id}/datasets/{name}"
+                        entries.append(rel if frac >= 1.0 else f"{rel}:{frac:g}")
                 argv = [*method_command(row.method), "--preset", preset,
                         "--finetune.track", task.track, "--finetune.surface", task.surface,
                         "--buffer.sim_tracks", "--buffer.ode_tracks", "--buffer.datasets",

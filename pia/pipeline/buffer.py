@@ -40,6 +40,10 @@ class DatasetSpec:
     """Share of the dataset's episodes used in B_offline (Appendix F.7)."""
     params: str = ""
     """Car parameter file (`buffer.ode_params`) for ODE datasets; '' = the nominal car."""
+    generator: str = "driver"
+    """'driver' or 'sac': who drives this dataset (`buffer.generator`)."""
+    name: str = ""
+    """Folder name under RUN/datasets/ (`dataset_name`)."""
 
     def make_dynamics(self):
         """The registry name, or the dynamics object with the identified car of `params`."""
@@ -51,13 +55,40 @@ class DatasetSpec:
         return make_dynamics(self.dynamics, params=load_car_params(Path(self.params).expanduser()))
 
 
+GENERATORS = {"driver": ("driver",), "sac": ("sac",), "sac+driver": ("sac", "driver")}
+"""`buffer.generator` -> who drives the datasets of each (source, track), in order."""
+
+
+def dataset_name(source: str, track: str, generator: str, combined: bool) -> str:
+    """RUN/datasets/<source>-<track>, with '-driver' for the driver's dataset beside SAC's
+    (`buffer.generator sac+driver`)."""
+    return f"{source}-{track}" + ("-driver" if combined and generator == "driver" else "")
+
+
+def dataset_names(source: str, track: str, buffer_generator: str) -> list[str]:
+    """The dataset folders that `buffer.generator` makes for one (source, track)."""
+    gens = GENERATORS[buffer_generator]
+    return [dataset_name(source, track, g, len(gens) > 1) for g in gens]
+
+
 def dataset_specs(cfg: BufferConfig) -> list[DatasetSpec]:
-    sims = [DatasetSpec("target", t, "target", cfg.sim_fraction) for t in cfg.sim_tracks]
-    odes = [
-        DatasetSpec("ode", t, cfg.ode_dynamics, cfg.ode_fraction, cfg.ode_params)
-        for t in cfg.ode_tracks
-    ]
-    return sims + odes
+    """The datasets to generate: target-simulator then ODE tracks, for each generator of
+    `cfg.generator` in turn (so the SAC datasets of 'sac+driver' are those of 'sac', seeds
+    included)."""
+    gens = GENERATORS[cfg.generator]
+    specs = []
+    for gen in gens:
+        for source, tracks, dyn, frac, params in (
+            ("target", cfg.sim_tracks, "target", cfg.sim_fraction, ""),
+            ("ode", cfg.ode_tracks, cfg.ode_dynamics, cfg.ode_fraction, cfg.ode_params),
+        ):
+            specs += [
+                DatasetSpec(
+                    source, t, dyn, frac, params, gen, dataset_name(source, t, gen, len(gens) > 1)
+                )  # fmt: skip
+                for t in tracks
+            ]
+    return specs
 
 
 @dataclass(frozen=True)
@@ -215,7 +246,7 @@ def generate_dataset(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -
 
     b = cfg.buffer
     done = Dataset.open(path).num_episodes if (path / "manifest.json").exists() else 0
-    if b.generator == "sac":
+    if spec.generator == "sac":
         return _generate_sac(path, spec, cfg, seed)
     plan = _episode_plan(b, done)
     if not plan:
@@ -305,7 +336,7 @@ def build_buffer(run: RunDir, cfg: RunConfig) -> list[dict]:
     entries = []
     with Progress(len(specs), "build-buffer", enabled=bool(specs)) as bar:
         for i, spec in enumerate(specs):
-            path = run.dataset(spec.source, spec.track)
+            path = run.datasets / spec.name
             stats = generate_dataset(path, spec, cfg, seed=cfg.seed * 1000 + 100 * i)
             run.log({"stage": "build-buffer", "dataset": path.name, **_numeric(stats)})
             entries.append(
@@ -344,7 +375,7 @@ def _open_externals(run: RunDir, specs: list[DatasetSpec], b: BufferConfig) -> l
     starts."""
     from pia.store import Dataset
 
-    generated = {run.dataset(s.source, s.track).resolve() for s in specs}
+    generated = {(run.datasets / s.name).resolve() for s in specs}
     out = []
     for ext in external_datasets(b):
         if ext.path in generated:

@@ -87,11 +87,14 @@ class BufferConfig:
     fit` (e.g. reference/sysid_f3_identified.json), or '' for the nominal F3 car of Appendix
     C. Relative paths are relative to the working directory; the dataset manifests record the
     parameters' digest."""
-    generator: str = param("driver", choices=("driver", "sac"))
+    generator: str = param("driver", choices=("driver", "sac", "sac+driver"))
     """'driver': the reference driver with exploration noise (fast, documented alternative);
-    'sac': SAC trained per track and dataset (the paper's generator, Section 4.1)."""
+    'sac': SAC trained per track and dataset (the paper's generator, Section 4.1);
+    'sac+driver': both, two datasets per track (RUN/datasets/<source>-<track> and
+    <source>-<track>-driver): SAC's many failed and recovered starts beside the driver's good
+    ones (reference/pipeline.md, "The standing start")."""
     episodes: int = param(4, lo=1)
-    """Episodes per dataset (generator 'driver')."""
+    """Episodes per dataset of the driver (generators 'driver', 'sac+driver')."""
     num_envs: int = param(4, lo=1)
     """Cars driven in parallel per dataset."""
     max_episode_steps: int = param(1500, lo=1)
@@ -112,7 +115,7 @@ class BufferConfig:
     start at random points of the lap at a feasible speed, for coverage of the whole lap.
     Generator 'sac': the probability of a line start per reset (env start 'mixed')."""
     sac_steps: int = param(20000, lo=1)
-    """Environment steps of SAC per dataset (generator 'sac')."""
+    """Environment steps of SAC per dataset (generators 'sac', 'sac+driver')."""
     sim_fraction: float = param(1.0, lo=0, lo_open=True, hi=1)
     """Fraction of each simulator dataset's episodes used in the buffer (Appendix F.7)."""
     ode_fraction: float = param(1.0, lo=0, lo_open=True, hi=1)
@@ -140,7 +143,7 @@ class BufferConfig:
                     f"{flag('buffer', 'ode_params')} {self.ode_params!r}: not a readable "
                     f"parameter file of `cli.py sysid fit` ({err})"
                 ) from None
-        if self.generator == "driver":
+        if "driver" in self.generator:
             for name in ("sim_fraction", "ode_fraction"):
                 if round(getattr(self, name) * self.episodes) < 1:
                     raise ValueError(
@@ -425,13 +428,16 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
         buffer=BufferConfig(
             sim_tracks=tuple(train_tracks[:1]),
             ode_tracks=(oval,),
-            generator="sac",
+            generator="sac+driver",  # SAC's failed starts beside the driver's good ones
             sac_steps=40000,
+            episodes=32,
             num_envs=16,
             max_episode_steps=1500,
         ),
+        # gamma of Table 18; MPPI searches within 0.1 of the prior's trajectory, where the
+        # model was trained (reference/pipeline.md, "The standing start")
         agent=AgentConfig(preset="tiny", batch_size=256, num_samples=256, iterations=4,
-                          discount=0.97),
+                          discount=0.992, prior_mean=True, max_std=0.1),
         pretrain=PretrainConfig(steps=30000, checkpoint_every=1000, log_every=250),
         finetune=FinetuneConfig(track=oval, episodes=8, max_episode_steps=2500,
                                 updates_per_step=0.5),

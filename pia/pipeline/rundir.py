@@ -103,9 +103,6 @@ class RunDir:
     def report(self) -> Path:
         return self.root / "report"
 
-    def dataset(self, source: str, track: str) -> Path:
-        return self.datasets / f"{source}-{track}"
-
     def online(self, track: str) -> Path:
         """B_online of this method's finetuning on `track`."""
         return self.stage_root / "datasets" / f"online-{track}"
