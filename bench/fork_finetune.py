@@ -18,6 +18,7 @@ run that `cli.py run` with the changed flags would make, pretraining included.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -55,10 +56,12 @@ def fork(src: Path, dst: Path, changes: list[str]) -> RunConfig:
         raise FileNotFoundError(f"{src} has no pretrained checkpoint")
     blob = json.loads((src / "config.json").read_text())
     parsed = [parse_change(c) for c in changes]
+    sections = {f.name: f.default_factory for f in dataclasses.fields(RunConfig)}
+    fields = {n: {f.name for f in dataclasses.fields(sections[n])} for n in ("agent", "finetune")}
     for section, name, value in parsed:
-        if name not in blob[section]:
+        if name not in fields[section]:
             raise ValueError(f"{section}.{name}: no such field")
-        blob[section][name] = value
+        blob[section][name] = value  # (an older config.json may lack a newer field)
     cfg = RunConfig.from_dict(blob)  # validated
     (dst / "checkpoints").mkdir(parents=True)
     write_json_atomic(dst / "config.json", cfg.experiment_dict())
