@@ -22,6 +22,7 @@ import numpy as np
 import optax
 
 from pia import checkpoint
+from pia.arrays import finite
 from pia.iql import losses, nets
 from pia.iql.config import IQLConfig
 
@@ -187,16 +188,7 @@ def check_batch(batch: dict, cfg: IQLConfig, obs_dim: int, act_dim: int, lead=()
         "next_obs": (*lead, B, obs_dim),
         "discount": (*lead, B),
     }
-    out = {}
-    for k, shape in want.items():
-        x = np.asarray(batch[k], np.float32)
-        if x.shape != shape:
-            raise ValueError(f"batch field {k!r} has shape {x.shape}, expected {shape}")
-        bad = ~np.isfinite(x)
-        if bad.any():
-            first = tuple(int(i) for i in np.argwhere(bad)[0])
-            raise ValueError(f"batch field {k!r} has {int(bad.sum())} non-finite values at {first}")
-        out[k] = x
+    out = {k: finite(f"batch field {k!r}", batch[k], shape) for k, shape in want.items()}
     d = out["discount"]
     if not np.all(np.isclose(d, 0.0) | np.isclose(d, cfg.gamma, rtol=0, atol=1e-6)):
         raise ValueError(
