@@ -120,3 +120,34 @@ def test_run_cells_reference_both_datasets_of_the_sac_plus_driver_generator(tmp_
         entries = [a for a in run0.argv[start:] if "/datasets/" in a]
         assert len(entries) == per_cell * len(run0.needs)
         assert sum(e.endswith("-driver") for e in entries) == (per_cell - 1) * len(run0.needs)
+
+
+def test_one_pretraining_per_row_seed_and_track_slots(tmp_path):
+    """PIA-MBRL-ODE has every held-out track as a slot of its ODE data: the oval's cell
+    pretrains and the other tasks' cells take its stage B (`--reuse-pretrained`, run after
+    it); PIA-MBRL-AC gains the held-out track as a new slot, so each of its tasks pretrains;
+    SAC has no stage B. The flag does not change a cell's identity."""
+    rq1 = make_plan(EXPERIMENTS["rq1"], tmp_path, methods=("pia", "pia-ac", "sac"), seeds=2)
+    for seed in (0, 1):
+        pia = {t: next(c for c in rq1.run_cells("PIA-MBRL-ODE", t) if c.seed == seed)
+               for t in ("oval", "redwood", "sequoia")}  # fmt: skip
+        assert pia["oval"].after == () and "--reuse-pretrained" not in pia["oval"].argv
+        for task in ("redwood", "sequoia"):
+            cell = pia[task]
+            assert cell.after == (pia["oval"].id,)
+            assert cell.argv[cell.argv.index("--reuse-pretrained") + 1] == str(
+                tmp_path / pia["oval"].id
+            )
+    for row in ("PIA-MBRL-AC", "SAC scratch"):
+        for task in ("oval", "redwood"):
+            assert all(c.after == () for c in rq1.run_cells(row, task))
+    alone = make_plan(EXPERIMENTS["fraction"], tmp_path, seeds=1)  # sequoia only: no owner
+    same = alone.run_cells("100% ODE", "sequoia")[0]
+    assert same.after == () and same.id == rq1.run_cells("PIA-MBRL-ODE", "sequoia")[0].id
+    assert order_ok(rq1)
+
+
+def order_ok(plan) -> bool:
+    """Every cell comes after the cells it takes stage B from (the sequential order)."""
+    place = {c.id: k for k, c in enumerate(plan.cells)}
+    return all(place[a] < place[c.id] for c in plan.cells for a in c.after)

@@ -117,6 +117,35 @@ def test_running_marker_of_a_live_process_counts_as_running(tmp_path, fake):
     assert cell_state(cell) == DONE and not (run / "cell-running.json").exists()
 
 
+def test_cells_that_wait_on_another_process_are_left_for_later(tmp_path, fake):
+    """Two processes on one root: a run cell whose dataset (or stage B owner) another live
+    process runs now is not started on incomplete inputs; it is left, and reported."""
+    import socket
+
+    plan = make_plan(EXPERIMENTS["tiny"], tmp_path)
+    busy = plan.cells[0]  # seed 0's first dataset
+    (tmp_path / busy.id).mkdir(parents=True)
+    marker = {"pid": os.getpid(), "host": socket.gethostname(), "started": 0}
+    (tmp_path / busy.id / "cell-running.json").write_text(json.dumps(marker))
+    logs = []
+    result = run_sequential(plan, log=logs.append)
+    seed0 = next(c for c in plan.cells if c.kind == "run" and c.seed == 0)
+    seed1 = next(c for c in plan.cells if c.kind == "run" and c.seed == 1)
+    assert result["waiting"] == {seed0.id: [busy.id]}
+    assert str(tmp_path / seed0.id) not in fake.calls and cell_state(seed1) == DONE
+    assert any("waits on" in x for x in logs)
+    (tmp_path / busy.id / "cell-running.json").unlink()
+    assert run_sequential(plan, log=logs.append)["waiting"] == {}
+    assert all(cell_state(c) == DONE for c in plan.cells)
+
+
+def test_tasks_filter_and_unknown_task(tmp_path):
+    plan = make_plan(EXPERIMENTS["rq1"], tmp_path, methods=("sac",), seeds=1, tasks=("oval",))
+    assert {c.task for c in plan.cells if c.kind == "run"} == {"oval"}
+    with pytest.raises(ValueError, match=r"--tasks \['monza'\]"):
+        make_plan(EXPERIMENTS["rq1"], tmp_path, tasks=("monza",))
+
+
 def test_cli_status_and_exit_code_on_failure(tmp_path, fake, capsys):
     root = tmp_path / "root"
     assert cli.main(["experiment", "tiny", "--root", str(root), "--status"]) == 0

@@ -28,7 +28,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     plan = make_plan(
         exp, root, preset=preset, seeds=args.seeds, methods=tuple(args.methods or ()),
         gpus_per_cell=args.gpus_per_cell, cpus_per_cell=args.cpus_per_cell,
-        skip_unavailable=args.skip_unavailable,
+        skip_unavailable=args.skip_unavailable, tasks=tuple(args.tasks or ()),
     )  # fmt: skip
     if args.status:
         print(format_status(plan, status(plan)))
@@ -60,6 +60,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     print((plan.root / "tables" / exp.name / f"{exp.name}.md").read_text())
     print("artefacts:", *files, sep="\n  ")
     print(format_status(plan, status(plan)))
+    if result.get("waiting"):
+        print(f"{len(result['waiting'])} cells wait on cells another process runs now: rerun "
+              "the same command when it has finished them")  # fmt: skip
     if result["failed"] or result["blocked"]:
         print(json.dumps({"failed": result["failed"], "blocked": result["blocked"]}, indent=2))
         print("some cells failed: rerun the same command to retry them")
@@ -77,6 +80,8 @@ def register(subparsers) -> None:
     p.add_argument("--preset", default=None, help="run preset of every cell (default: the "
                    "experiment's)")  # fmt: skip
     p.add_argument("--methods", nargs="*", default=None, help="only the rows of these methods")
+    p.add_argument("--tasks", nargs="*", default=None, help="only these tasks (names as in "
+                   "the tables: oval, redwood, sequoia-dusty, IND ...)")  # fmt: skip
     p.add_argument(
         "--skip-unavailable",
         action="store_true",

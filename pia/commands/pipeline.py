@@ -86,7 +86,7 @@ def cmd_pretrain(args) -> int:
     if needs_buffer(cfg.method):
         verify_buffer(run)
     run.prepare(cfg)
-    _print(pretrain_stage(run, cfg))
+    _print(pretrain_stage(run, cfg, args.reuse_pretrained))
     return 0
 
 
@@ -115,7 +115,7 @@ def cmd_run(args) -> int:
           "resume)")  # fmt: skip
     if needs_buffer(cfg.method):  # SAC scratch uses no offline data
         build_buffer(run, cfg)
-    pretrain_stage(run, cfg)
+    pretrain_stage(run, cfg, args.reuse_pretrained)
     finetune_stage(run, cfg)
     result = report(run)
     print((run.report / "appendix_e.md").read_text())
@@ -177,6 +177,12 @@ def register(subparsers) -> None:
     ):
         p = subparsers.add_parser(name, help=text, description=text)
         _common(p)
+        if name in ("pretrain", "run"):
+            p.add_argument(
+                "--reuse-pretrained", default=None, metavar="RUN_DIR",
+                help="take RUN_DIR's finished stage B instead of pretraining when its "
+                "pretraining inputs equal this run's (a cache; otherwise pretrain, with a note)",
+            )  # fmt: skip
         if name == "eval":
             p.add_argument("--checkpoint", default=None, help="checkpoint path (default: latest)")
         p.set_defaults(func=func)

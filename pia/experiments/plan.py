@@ -4,7 +4,10 @@
         build-buffer` of one (source, track) dataset; every run cell that needs it (same
         source, track, generator, size and seed) references ROOT/.../datasets/<source>-<track>
         with --buffer.datasets, never a copy
-    ROOT/cells/<method>-<task>-<h>/seed-S/   a run cell: `cli.py run` of (row, task, seed)
+    ROOT/cells/<method>-<task>-<h>/seed-S/   a run cell: `cli.py run` of (row, task, seed);
+        the cells of one row and seed whose one-hot track slots are equal (PIA-MBRL-ODE on
+        every held-out track: each is a slot of its ODE data) pretrain once: the first
+        task's cell runs stage B, the others take it (`--reuse-pretrained`, pia.pipeline.reuse)
 
 <h> is a digest of the cell's command without its run directory and seed, so two rows with
 the same command (PIA-MBRL-ODE in Tables 7, 9, 10, 12, 14) share one run directory, and a
@@ -42,6 +45,9 @@ class Cell:
     seed: int
     needs: tuple[str, ...] = ()
     """Ids of the dataset cells it reads."""
+    after: tuple[str, ...] = ()
+    """Ids of run cells whose stage B this cell takes (`--reuse-pretrained`): run first when
+    they can, but never needed (without them, it pretrains itself)."""
     row: str = ""
     """Row label (run cells)."""
     task: str = ""
@@ -150,10 +156,12 @@ def make_plan(
     gpus_per_cell: float = 0.0,
     cpus_per_cell: float = 1.0,
     skip_unavailable: bool = False,
+    tasks: tuple[str, ...] = (),
 ) -> Plan:
     """The cells of `exp` (its preset and seeds unless given; only the rows of `methods`
-    if given). MethodUnavailable or ValueError before any work when a row cannot run,
-    unless `skip_unavailable` (then such rows are left out, with a note)."""
+    and the tasks named in `tasks` if given). MethodUnavailable or ValueError before any
+    work when a row cannot run, unless `skip_unavailable` (then such rows are left out,
+    with a note)."""
     from pia.track import TRACKS_DIR_ENV, load_track
 
     preset = preset or exp.preset
@@ -183,8 +191,14 @@ def make_plan(
         rows.append(row)
     if not rows:
         raise MethodUnavailable(f"experiment {exp.name!r}: no row can run ({'; '.join(notes)})")
-    tasks = []
+    unknown = sorted(set(tasks) - {t.name for t in exp.tasks})
+    if unknown:
+        raise ValueError(f"--tasks {unknown}: not in experiment {exp.name!r} (its tasks: "
+                         f"{[t.name for t in exp.tasks]})")  # fmt: skip
+    wanted, tasks = set(tasks), []
     for task in exp.tasks:
+        if wanted and task.name not in wanted:
+            continue
         if task.family == "paper" and not os.environ.get(TRACKS_DIR_ENV):
             notes.append(f"task {task.name} left out: real circuits need ${TRACKS_DIR_ENV}")
         else:
@@ -211,6 +225,7 @@ def make_plan(
         return datasets[cid]
 
     runs = []
+    owners: dict[tuple, str] = {}  # (row, seed, slots) -> the cell that pretrains for them
     for row in rows:
         for task in tasks:
             for seed in seed_list:
@@ -233,9 +248,16 @@ def make_plan(
                 cid = f"cells/{row.method}-{task.name}-{_hash(same)}/seed-{seed}"
                 full = [str(root / e) if e in entries else e for e in argv]
                 full += ["--run-dir", str(root / cid), "--seed", str(seed)]
+                after: tuple[str, ...] = ()
+                if row.method != "sac":  # stage B is the same for every task with these slots
+                    slots = frozenset(t for _, t, _, _ in specs) | {task.track}
+                    owner = owners.setdefault((row.label, seed, slots), cid)
+                    if owner != cid:
+                        after = (owner,)
+                        full += ["--reuse-pretrained", str(root / owner)]
                 res = {"num_cpus": cpus_per_cell, "num_gpus": gpus_per_cell}
-                runs.append(Cell("run", cid, tuple(full), seed, tuple(needs), row.label,
-                                 task.name, res))  # fmt: skip
+                runs.append(Cell("run", cid, tuple(full), seed, tuple(needs), row=row.label,
+                                 task=task.name, resources=res, after=after))  # fmt: skip
     cells = (*datasets.values(), *{c.id: c for c in runs}.values())
     for track in sorted({t.track for t in tasks} | {_track_of(c) for c in datasets.values()}):
         try:
@@ -264,7 +286,7 @@ def plan_json(plan: Plan) -> dict:
                 "notes": list(plan.notes),
                 "cells": [
                     {"id": c.id, "kind": c.kind, "row": c.row, "task": c.task, "seed": c.seed,
-                     "needs": list(c.needs), "argv": list(c.argv)}
+                     "needs": list(c.needs), "after": list(c.after), "argv": list(c.argv)}
                     for c in plan.cells
                 ],
             }

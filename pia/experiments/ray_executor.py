@@ -69,6 +69,7 @@ def run_ray(
     blocked: dict[str, list[str]] = {}
     tries: dict[str, int] = {}
     pending: dict = {}  # ObjectRef -> cell id
+    elsewhere = {c.id for c in plan.cells} - set(todo)  # done, or run by another process
 
     def submit(cell: Cell) -> None:
         tries[cell.id] = tries.get(cell.id, 0) + 1
@@ -78,7 +79,10 @@ def run_ray(
         log(f"{cell.id}: submitted (attempt {tries[cell.id]}, {res or 'default resources'})")
 
     def ready(cell: Cell) -> bool:
-        return all(n in done_ids for n in cell.needs)
+        """Its dataset cells done, and the cells whose stage B it takes settled (done,
+        failed, blocked, or run elsewhere): without them it pretrains itself."""
+        settled = done_ids | set(failed) | set(blocked) | elsewhere
+        return all(n in done_ids for n in cell.needs) and all(a in settled for a in cell.after)
 
     waiting = list(todo.values())
     while waiting or pending:

@@ -206,6 +206,13 @@ def blocked_by(cell: Cell, failed: set[str]) -> list[str]:
     return [n for n in cell.needs if n in failed]
 
 
+def waits_on(cell: Cell, plan: Plan) -> list[str]:
+    """The cells this one waits for because another process on this host runs them now: a
+    dataset cell it needs, or the cell whose stage B it takes (`Cell.after`)."""
+    ids = (*cell.needs, *cell.after)
+    return [i for i in ids if cell_state(plan.cell(i)) != DONE and busy_here(plan.cell(i))]
+
+
 def run_sequential(
     plan: Plan,
     execute: Callable[[Cell, int], dict] = execute_cell,
@@ -214,17 +221,27 @@ def run_sequential(
 ) -> dict:
     """Run every cell that is not done, in plan order (datasets first), in this process. A
     failed cell is tried `attempts` times, then reported; cells that need it are skipped
-    and reported. Returns {'done': [...ids run now], 'failed': {id: error}, 'blocked': {id:
-    [needs]}}."""
+    and reported; cells that wait on cells another process runs now are left for a later
+    run (so two processes can share a root). Returns {'done': [...ids run now], 'failed':
+    {id: error}, 'blocked': {id: [needs]}, 'waiting': {id: [cells]}}."""
     todo = todo_cells(plan, log)
     done_now: list[str] = []
     failed: dict[str, str] = {}
     blocked: dict[str, list[str]] = {}
+    waiting: dict[str, list[str]] = {}
     t0 = time.perf_counter()
     for k, cell in enumerate(todo, 1):
         if blocked_by(cell, set(failed)):
             blocked[cell.id] = blocked_by(cell, set(failed))
             log(f"[{k}/{len(todo)}] {cell.id}: skipped, needs failed {blocked[cell.id]}")
+            continue
+        if waits_on(cell, plan):
+            waiting[cell.id] = waits_on(cell, plan)
+            log(f"[{k}/{len(todo)}] {cell.id}: left for later, waits on {waiting[cell.id]} "
+                "(running in another process)")  # fmt: skip
+            continue
+        if busy_here(cell):  # taken by another process since this run began
+            log(f"[{k}/{len(todo)}] {cell.id}: running in another process on this host; left to it")
             continue
         for attempt in range(1, attempts + 1):
             log(f"[{k}/{len(todo)}] {cell.id}: start (attempt {attempt})")
@@ -241,4 +258,4 @@ def run_sequential(
             log(f"[{k}/{len(todo)}] {cell.id}: done in {record['wall_s']:.0f} s; "
                 f"{left} left, ETA {_hms(elapsed / k * left)}")  # fmt: skip
             break
-    return {"done": done_now, "failed": failed, "blocked": blocked}
+    return {"done": done_now, "failed": failed, "blocked": blocked, "waiting": waiting}

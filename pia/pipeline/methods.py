@@ -19,6 +19,7 @@ Outputs of a method other than `pia` live in RUN/methods/<method>/ (pia.pipeline
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from types import ModuleType
 
 from pia.pipeline.config import RunConfig
@@ -92,13 +93,20 @@ def is_planner(method: str) -> bool:
     return method in ("pia", "pia-ac", "fowm")
 
 
-def pretrain_stage(run: RunDir, cfg: RunConfig) -> dict:
-    """Stage B of `cfg.method` (resumable); SAC scratch has none and says so."""
+def pretrain_stage(run: RunDir, cfg: RunConfig, reuse: str | None = None) -> dict:
+    """Stage B of `cfg.method` (resumable); SAC scratch has none and says so. `reuse`: a
+    run directory whose finished stage B, if its inputs equal this run's, is taken instead
+    (pia.pipeline.reuse)."""
     run = run.for_method(cfg.method)
     if cfg.method == "sac":
         return {"skipped": "SAC scratch has no offline phase (Table 7: trained from scratch)"}
     from pia.pipeline.pretrain import pretrain
 
+    if reuse:
+        from pia.pipeline.reuse import adopt_pretrained
+
+        if adopt_pretrained(run, cfg, Path(reuse)):
+            return {"reused_from": str(Path(reuse).resolve()), "steps": agent_adapter(cfg).steps}
     return pretrain(run, cfg)
 
 

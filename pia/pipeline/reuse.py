@@ -1,0 +1,123 @@
+"""Adopting another run directory's pretrained checkpoint (`--reuse-pretrained DIR`).
+
+Stage B reads the method, the seed, the agent, pretraining and baseline sections of the
+config, B_offline (buffer.json's entries, with content fingerprints) and the track
+vocabulary (the one-hot slots); it does not read `finetune.*`, except that the finetuning
+track is one of the slots. So PIA-MBRL-ODE pretrained for the oval and for redwood is one
+computation when both are slots already (the paper pretrains once, then finetunes on each
+held-out track, Sec. 4.2). Where DIR's pretraining inputs equal this run's, its final
+checkpoint is taken instead of pretraining again: a cache, never a change of result (the
+checkpoint is what this run's own stage B would write, bit-identical on the same machine).
+Anything else (DIR missing, not pretrained yet, other inputs, this run already pretraining)
+leaves stage B to run as usual, with a note saying why.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+from pia.pipeline.buffer import read_buffer, track_vocab
+from pia.pipeline.config import RunConfig
+from pia.pipeline.rundir import RunDir, _diff, config_digest, write_json_atomic
+
+NOT_READ_BY_PRETRAINING = ("name", "finetune")
+"""RunConfig sections stage B does not read (the finetuning track enters as a slot)."""
+
+
+def pretraining_inputs(run: RunDir, cfg: RunConfig) -> dict:
+    """Everything stage B of `cfg.method` reads, as one comparable JSON object."""
+    blob = {k: v for k, v in cfg.to_dict().items() if k not in NOT_READ_BY_PRETRAINING}
+    entries = []
+    for e in read_buffer(run):
+        e = dict(e)
+        if e.get("external"):
+            e["path"] = str(Path(e["path"]).resolve())
+        entries.append(e)
+    return {"config": blob, "track_vocab": track_vocab(cfg), "datasets": entries}
+
+
+def adopt_pretrained(run: RunDir, cfg: RunConfig, source: Path, log=print) -> bool:
+    """Copy SOURCE's final stage B checkpoint of `cfg.method` into `run` when the
+    pretraining inputs are equal; True if adopted. `run` is the method's RunDir
+    (`RunDir.for_method`), `source` the other run's root directory."""
+    final = run.checkpoints / "pretrained"
+    if final.with_suffix(".json").exists():
+        return False  # done here already
+    src_root = Path(source)
+    why = _refusal(run, cfg, src_root)
+    if why:
+        log(f"--reuse-pretrained {src_root}: {why}; pretraining here")
+        return False
+    src = RunDir(src_root, cfg.method)
+    meta = json.loads((src.checkpoints / "pretrained.json").read_text())
+    meta.update(config_sha256=config_digest(cfg), reused_from=str(src_root.resolve()))
+    run.checkpoints.mkdir(parents=True, exist_ok=True)
+    _copy_atomic(src.checkpoints / "pretrained.npz", final.with_suffix(".npz"))
+    if (src.stage_root / "agent.json").exists():
+        shutil.copyfile(src.stage_root / "agent.json", run.stage_root / "agent.json")
+    _copy_pretrain_lines(src, run, str(src_root.resolve()))
+    write_json_atomic(final.with_suffix(".json"), meta)  # last: the checkpoint now exists
+    log(f"pretrained checkpoint of {cfg.method} taken from {src_root} (same pretraining inputs)")
+    return True
+
+
+def _refusal(run: RunDir, cfg: RunConfig, src_root: Path) -> str:
+    """Why SOURCE's checkpoint cannot stand for this run's stage B ('' if it can)."""
+    from pia.pipeline.pretrain import RESUME_KEYS, check_provenance
+
+    if not src_root.is_dir():
+        return "not a directory (yet)"
+    if (run.checkpoints / "pretrain-latest.json").exists():
+        return "this run has begun pretraining itself (pretrain-latest exists)"
+    try:
+        src_cfg = dataclasses.replace(RunDir(src_root).load_config(), method=cfg.method)
+        src = RunDir(src_root, cfg.method)
+        path = src.checkpoints / "pretrained"
+        if not path.with_suffix(".json").exists():
+            return f"no finished pretraining of {cfg.method} there (no {path}.json)"
+        mine, theirs = pretraining_inputs(run, cfg), pretraining_inputs(src, src_cfg)
+        meta = json.loads(path.with_suffix(".json").read_text())
+        check_provenance(path, meta, src, src_cfg, RESUME_KEYS)
+    except (OSError, ValueError, TypeError, KeyError) as err:
+        return f"unreadable ({err})"
+    if mine != theirs:
+        diff = _diff(theirs, mine)
+        shown = "; ".join(diff[:3]) + (f"; ... ({len(diff)} in all)" if len(diff) > 3 else "")
+        return f"other pretraining inputs ({shown})"
+    return ""
+
+
+def _copy_atomic(src: Path, dst: Path) -> None:
+    fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=f".{dst.name}.")
+    os.close(fd)
+    try:
+        shutil.copyfile(src, tmp)
+        os.replace(tmp, dst)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _copy_pretrain_lines(src: RunDir, run: RunDir, origin: str) -> None:
+    """SOURCE's stage B metric lines of this method, marked with their origin; the probes
+    of the standing start (`probe/rest*`) are of SOURCE's finetuning track, so they go."""
+    if not src.metrics_path.exists():
+        return
+    out = []
+    for line in src.metrics_path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except ValueError:
+            continue  # a torn last line of a crashed writer
+        if rec.get("stage") != "pretrain" or rec.get("method") != run.method:
+            continue
+        rec = {k: v for k, v in rec.items() if not k.startswith("probe/rest")}
+        out.append(json.dumps({**rec, "reused_from": origin}))
+    run.root.mkdir(parents=True, exist_ok=True)
+    with open(run.metrics_path, "a") as f:
+        f.write("".join(x + "\n" for x in out))

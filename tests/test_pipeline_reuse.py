@@ -1,0 +1,102 @@
+"""`--reuse-pretrained`: a run whose pretraining inputs equal another's takes that run's
+stage B checkpoint (the same arrays its own stage B writes) and finetunes from it; any
+difference in what stage B reads, or a source without a finished stage B, means pretraining
+here as usual, with a note."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import cli
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    """Smoke datasets of a training track and of both held-out tracks on the ODE, so that
+    finetuning on either is a slot already."""
+    root = tmp_path_factory.mktemp("reuse") / "data"
+    argv = ["build-buffer", "--preset", "smoke", "--run-dir", str(root),
+            "--buffer.ode_tracks", "oval", "redwood"]  # fmt: skip
+    assert cli.main(argv) == 0
+    return sorted(str(p) for p in (root / "datasets").iterdir())
+
+
+def _flags(data, run_dir, track, *extra):
+    return ["--preset", "smoke", "--run-dir", str(run_dir), "--buffer.sim_tracks",
+            "--buffer.ode_tracks", "--buffer.datasets", *data, "--finetune.track", track,
+            *extra]  # fmt: skip
+
+
+def _pretrain(flags, *extra):
+    """build-buffer (external datasets only: instant) then pretrain; pretrain's exit code."""
+    assert cli.main(["build-buffer", *flags]) == 0
+    return cli.main(["pretrain", *flags, *extra])
+
+
+def _arrays(run_dir):
+    with np.load(run_dir / "checkpoints" / "pretrained.npz", allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+@pytest.fixture(scope="module")
+def pretrained_source(data, tmp_path_factory):
+    a = tmp_path_factory.mktemp("reuse-source") / "a"
+    assert _pretrain(_flags(data, a, "redwood")) == 0
+    return a
+
+
+def test_reused_checkpoint_equals_own_pretraining_and_finetunes(
+    data, pretrained_source, tmp_path, capsys
+):
+    a, b, c = pretrained_source, tmp_path / "b", tmp_path / "c"
+    assert _pretrain(_flags(data, c, "oval")) == 0  # its own stage B
+    capsys.readouterr()
+    assert cli.main(["run", *_flags(data, b, "oval"), "--reuse-pretrained", str(a)]) == 0
+    assert "taken from" in capsys.readouterr().out
+    own, reused = _arrays(c), _arrays(b)
+    assert own.keys() == reused.keys()
+    for k in own:
+        np.testing.assert_array_equal(own[k], reused[k], err_msg=k)
+    meta = json.loads((b / "checkpoints" / "pretrained.json").read_text())
+    assert meta["reused_from"] == str(a.resolve())
+    assert len(list((b / "episodes").glob("finetune-*.json"))) == 2  # finetuned from it
+    lines = [json.loads(x) for x in (b / "metrics.jsonl").read_text().splitlines()]
+    pre = [x for x in lines if x["stage"] == "pretrain"]
+    assert pre and all(x["reused_from"] == str(a.resolve()) for x in pre)
+    assert not any(k.startswith("probe/rest") for x in pre for k in x)  # a's task's probes
+    assert any(x["stage"] == "finetune" for x in lines)
+
+
+def _refusal_note(data, source, run_dir, track, *extra):
+    """The note `adopt_pretrained` gives for `run_dir` (its buffer built, no stage B run)."""
+    from pia.pipeline.reuse import adopt_pretrained
+    from pia.pipeline.rundir import RunDir
+
+    assert cli.main(["build-buffer", *_flags(data, run_dir, track, *extra)]) == 0
+    run = RunDir(run_dir)
+    notes: list[str] = []
+    assert adopt_pretrained(run, run.load_config(), source, log=notes.append) is False
+    assert not (run_dir / "checkpoints" / "pretrained.json").exists()
+    return notes[0]
+
+
+@pytest.mark.parametrize(
+    "track, extra, why",
+    [("oval", ("--seed", "1"), "other pretraining inputs (config.seed: 0 -> 1)"),
+     ("oval", ("--agent.discount", "0.9"), "config.agent.discount"),
+     ("sequoia", (), "track_vocab"),  # finetuning on a track that is no slot: a new slot
+     ("oval", ("--pretrain.steps", "30"), "config.pretrain.steps")],
+)  # fmt: skip
+def test_other_inputs_are_refused(data, pretrained_source, tmp_path, track, extra, why):
+    note = _refusal_note(data, pretrained_source, tmp_path / "b", track, *extra)
+    assert why in note and note.endswith("pretraining here")
+
+
+def test_unfinished_or_missing_source_is_refused(data, tmp_path):
+    a = tmp_path / "a"
+    assert cli.main(["build-buffer", *_flags(data, a, "redwood")]) == 0  # no stage B yet
+    assert "no finished pretraining" in _refusal_note(data, a, tmp_path / "b", "oval")
+    assert "not a directory" in _refusal_note(data, tmp_path / "none", tmp_path / "c", "oval")
