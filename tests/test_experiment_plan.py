@@ -151,3 +151,20 @@ def order_ok(plan) -> bool:
     """Every cell comes after the cells it takes stage B from (the sequential order)."""
     place = {c.id: k for k, c in enumerate(plan.cells)}
     return all(place[a] < place[c.id] for c in plan.cells for a in c.after)
+
+
+def test_run_cells_read_stage_c_episodes_where_their_method_keeps_them(tmp_path):
+    """PIA-MBRL's episodes are RUN/episodes, a baseline's RUN/methods/<method>/episodes:
+    the tables must read each from its own place (an empty read would show 'Fail')."""
+    import json
+
+    plan = make_plan(EXPERIMENTS["rq1"], tmp_path, methods=("pia", "sac", "fowm"), seeds=1,
+                     tasks=("oval",))  # fmt: skip
+    for row, method, sub in (("PIA-MBRL-ODE", "pia", "episodes"),
+                             ("SAC scratch", "sac", "methods/sac/episodes"),
+                             ("FOWM", "fowm", "methods/fowm/episodes")):  # fmt: skip
+        cell = plan.run_cells(row, "oval")[0]
+        assert cell.method == method
+        (cell.run_dir / sub).mkdir(parents=True)
+        (cell.run_dir / sub / "finetune-0000.json").write_text(json.dumps({"episode": 0}))
+        assert cell.episodes() == [{"episode": 0}]

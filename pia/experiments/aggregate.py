@@ -34,11 +34,8 @@ METRICS = ("best_lap_s", "best_reward", "episodes_to_first_success", "failures",
 
 def cell_metrics(cell: Cell) -> dict[str, float]:
     from pia.env.metrics import episode_metrics
-    from pia.pipeline.finetune import finetune_summaries
-    from pia.pipeline.rundir import RunDir
 
-    run = RunDir(Path(cell.argv[cell.argv.index("--run-dir") + 1]))
-    return episode_metrics(finetune_summaries(run))
+    return episode_metrics(cell.episodes())
 
 
 def collect(plan: Plan) -> dict[tuple[str, str], dict[int, dict[str, float]]]:

@@ -55,6 +55,24 @@ class Cell:
     resources: dict = field(default_factory=dict)
     """Ray resource request: {'num_cpus': ..., 'num_gpus': ...}."""
 
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.argv[self.argv.index("--run-dir") + 1])
+
+    @property
+    def method(self) -> str:
+        """The pipeline method its command runs (`--method`, else 'pia')."""
+        return self.argv[self.argv.index("--method") + 1] if "--method" in self.argv else "pia"
+
+    def episodes(self) -> list[dict]:
+        """The stage C episode summaries of a run cell, in order, from where its method
+        keeps them (RUN/episodes, or RUN/methods/<method>/episodes; IQL's evaluation
+        episodes)."""
+        from pia.pipeline.methods import stage_c_episodes
+        from pia.pipeline.rundir import RunDir
+
+        return stage_c_episodes(RunDir(self.run_dir), self.method)
+
 
 @dataclass(frozen=True)
 class Plan:

@@ -22,15 +22,8 @@ from pia.pipeline.report import COLUMNS
 
 
 def _summaries(plan: Plan, row: str, task: str) -> list[list[dict]]:
-    """Finetuning episode summaries of each finished seed of (row, task)."""
-    from pia.pipeline.finetune import finetune_summaries
-    from pia.pipeline.rundir import RunDir
-
-    out = []
-    for c in plan.run_cells(row, task):
-        if cell_state(c) == DONE:
-            out.append(finetune_summaries(RunDir(Path(c.argv[c.argv.index("--run-dir") + 1]))))
-    return out
+    """Stage C episode summaries of each finished seed of (row, task)."""
+    return [c.episodes() for c in plan.run_cells(row, task) if cell_state(c) == DONE]
 
 
 def plot(plan: Plan, rows: list[dict], out: Path | None = None) -> list[str]:
