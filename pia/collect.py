@@ -10,7 +10,7 @@ true final observation is taken from `infos["final_obs"]`.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -18,6 +18,9 @@ import numpy as np
 
 Policy = Callable[[np.ndarray, np.random.Generator], np.ndarray]
 """obs (N, O) float32, rng -> action (N, A) in the env's action units."""
+EpisodeParams = Callable[[], Mapping[str, np.ndarray]]
+"""() -> {name: (N,) value of each env's current episode}: the per-episode parameters a
+dataset records (pia.store.schema.EPISODE_PARAMS), read when an episode starts."""
 
 
 def autoreset_mode(env: gym.vector.VectorEnv) -> gym.vector.AutoresetMode:
@@ -92,16 +95,19 @@ class VectorStepper:
 
 
 class EpisodeRecorder:
-    """Per-env episode buffers; each finished episode is committed to `writer` whole."""
+    """Per-env episode buffers; each finished episode is committed to `writer` whole, with
+    the values `episode_params` gave when it started (None: the dataset records none)."""
 
-    def __init__(self, writer, num_envs: int):
+    def __init__(self, writer, num_envs: int, episode_params: EpisodeParams | None = None):
         self.writer = writer
         self.num_envs = num_envs
+        self.episode_params = episode_params
         self.episodes_written = 0
         self.transitions_written = 0
         self._obs: list[list[np.ndarray]] = [[] for _ in range(num_envs)]
         self._act: list[list[np.ndarray]] = [[] for _ in range(num_envs)]
         self._rew: list[list[float]] = [[] for _ in range(num_envs)]
+        self._params: list[dict[str, float] | None] = [None] * num_envs
 
     def reset(self, obs: np.ndarray) -> None:
         """Start a fresh episode in every env at obs (N, O); open episodes are dropped."""
@@ -110,6 +116,8 @@ class EpisodeRecorder:
 
     def _start(self, i: int, obs0: np.ndarray) -> None:
         self._obs[i], self._act[i], self._rew[i] = [np.array(obs0, np.float32)], [], []
+        if self.episode_params is not None:  # the env has reset env i: its new episode's
+            self._params[i] = {k: float(v[i]) for k, v in self.episode_params().items()}
 
     def record(self, action: np.ndarray, step: VectorStep) -> None:
         """Append the step's transitions (action (N, A) as sent to the env)."""
@@ -138,6 +146,7 @@ class EpisodeRecorder:
             np.asarray(self._rew[i], np.float32),
             terminated,
             truncated,
+            self._params[i],
         )
         self.episodes_written += 1
         self.transitions_written += len(self._rew[i])
@@ -151,10 +160,12 @@ def collect(
     num_steps: int | None = None,
     num_episodes: int | None = None,
     seed: int = 0,
+    episode_params: EpisodeParams | None = None,
 ) -> dict[str, float]:
     """Step `policy` in `env` until `num_steps` transitions or `num_episodes` episodes have
     been committed to `writer` (at least one budget is required); unfinished episodes at the
-    end are dropped (a dataset holds whole episodes). Returns counts and the mean return.
+    end are dropped (a dataset holds whole episodes). `episode_params`: what each episode
+    records besides its steps (`racing_episode_params`). Returns counts and the mean return.
     """
     if num_steps is None and num_episodes is None:
         raise ValueError("collect: give num_steps or num_episodes")
@@ -163,7 +174,7 @@ def collect(
             raise ValueError(f"collect: {name} must be >= 1, got {v}")
     rng = np.random.default_rng(seed)
     stepper = VectorStepper(env)
-    recorder = EpisodeRecorder(writer, env.num_envs)
+    recorder = EpisodeRecorder(writer, env.num_envs, episode_params)
     obs = stepper.reset(seed=seed)
     recorder.reset(obs)
     returns: list[float] = []
@@ -200,14 +211,31 @@ def collect(
     }
 
 
+def _core(env):
+    return env.unwrapped.core if hasattr(env, "unwrapped") else env.core
+
+
+def racing_episode_params(env) -> EpisodeParams | None:
+    """The per-episode parameters of a `RacingVectorEnv`: each car's grip scale when its
+    config draws one (EnvConfig.grip_scale_range), else None (nothing to record)."""
+    core = _core(env)
+    return (lambda: {"grip": core.grip_scale()}) if core.cfg.grip_family else None
+
+
 def racing_meta(env, source_id: str, policy: str, seed: int, track_id: str | None = None, **extra):
-    """DatasetMeta for episodes of a `RacingVectorEnv` (track and dynamics read from its core)."""
+    """DatasetMeta for episodes of a `RacingVectorEnv` (track and dynamics read from its core).
+    With a grip family (EnvConfig.grip_scale_range) the meta records the grip per episode
+    (episode_params, fed by `racing_episode_params`) and the range in extra; without one
+    it is the meta of before, field for field."""
     import pia
     from pia.env.actions import ACTION_SEMANTICS
     from pia.env.observation import LAYOUT_NAME, OBS_DIM
     from pia.store import DatasetMeta
 
-    core = env.unwrapped.core if hasattr(env, "unwrapped") else env.core
+    core = _core(env)
+    family = core.cfg.grip_family
+    if family:
+        extra = {**extra, "grip_scale_range": list(core.cfg.grip_scale_range)}
     return DatasetMeta(
         obs_layout=LAYOUT_NAME,
         obs_dim=OBS_DIM,
@@ -222,4 +250,5 @@ def racing_meta(env, source_id: str, policy: str, seed: int, track_id: str | Non
         seed=seed,
         code_version=pia.__version__,
         extra=extra,
+        episode_params=("grip",) if family else (),
     )

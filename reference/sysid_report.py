@@ -194,6 +194,45 @@ def lap_gap_rows(cl: dict) -> list[dict]:
     return rows
 
 
+GRIP_FAMILY = """## Grip-parameterised ODE family (`--buffer.ode_grip_range LO HI`)
+
+**What the flag does.** Every episode of the pipeline's ODE datasets (the reference driver's
+and SAC's; never the target simulator's) draws a grip scale uniformly in [LO, HI] at its
+reset, from a generator of each car seeded with the car's seed and a stream of its own
+(`pia.env.core.GRIP_STREAM`: the start poses stay those of the nominal data), and the
+dynamics run on surface grip x scale for the whole episode (`EnvConfig.grip_scale_range`;
+the ODE's tyre peaks D, lateral and longitudinal, scale with it, C.4). The observation is
+unchanged (125 channels, no grip): the agent must infer the grip from how the car responds,
+as in Assetto Corsa. Each dataset records the scale per episode (field `episode_grip`,
+`Dataset.episode_param("grip")`, reference/store.md "Per-episode parameters") and the range
+in its manifest (`extra.grip_scale_range`); config.json records the flag, so a run directory
+built with another range is refused. It combines with `--buffer.ode_params` (the identified
+car's grip is then what varies).
+
+**Range.** Default (1, 1): the nominal car, nothing drawn, the data exactly as before.
+Appendix B.2's surfaces are optimal 1.00, green 0.94 (rising with laps) and dusty 0.86, so
+e.g. `--buffer.ode_grip_range 0.8 1.05` covers both low-grip surfaces with a margin either
+side. The flag refuses LO > HI and values outside [0.5, 1.2] (beyond any AC surface either
+way; the Table 4 tyre model is not extrapolated to ice).
+
+**The driver** is not told the episode's grip (`_driver_policy` in pia/pipeline/buffer.py):
+its actions depend only on what it observes, so they do not leak the hidden grip to a
+learner; its margin (mu 1.05) still laps the oval and redwood from a standing start at grip
+0.8 (measured, nominal ODE). SAC learns one policy over the whole family, as it would on AC.
+
+**Checked** (tests/test_grip_family.py): grips recorded per episode, in the range, varying,
+the same for the same seed; a recorded episode equals a direct env run at its grip (and not
+one at grip 1); the same steering at a flying start on the oval reaches 0.707 x the peak
+lateral acceleration at grip 0.7 as at 1.0; the default leaves the env goldens and the
+datasets' fingerprints unchanged.
+
+**Not run yet:** the experiment the family is for, on the held-out tracks: (a) target data
+only (PIA-MBRL-AC), (b) plus nominal ODE data, (c) plus the grip family, (d) plus the
+identified ODE. No result exists and none is claimed here.
+"""
+"""Text of the grip-family section (no measurement here: the flag and what it does)."""
+
+
 def document(blob: dict, tel_rows: list, ol: dict, sg: list, cl: list | None, el: float) -> str:
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
     prov, loss = blob["provenance"], blob["loss"]
@@ -304,6 +343,7 @@ def document(blob: dict, tel_rows: list, ol: dict, sg: list, cl: list | None, el
                   "gap: the driver, tuned to the ODE, does not lap the target there).",
                   ""]  # fmt: skip
     L += ["## Telemetry vs both ODEs", "", "![replay](figures/sysid_replay.png)", ""]
+    L += [GRIP_FAMILY]
     return "\n".join(L)
 
 

@@ -73,3 +73,36 @@ def test_finetune_start_is_validated_and_reaches_the_env():
     env = make_env(cfg)
     assert env.core.cfg.start == "mixed"
     env.close()
+
+
+def test_fields_added_later_leave_earlier_run_directories_resumable(tmp_path):
+    """A field of ADDED_FIELDS at its 'as before' value is not in config.json or the
+    digests, so a run directory written before the field existed resumes; any other value
+    is recorded (and is another configuration)."""
+    import dataclasses
+
+    from pia.pipeline.config import ADDED_FIELDS, RunConfig
+    from pia.pipeline.rundir import RunDir, config_digest
+
+    cfg = RunConfig()
+    for (section, name), before in ADDED_FIELDS.items():
+        field = {f.name: f for f in dataclasses.fields(getattr(cfg, section))}[name]
+        assert (
+            list(field.default) == before if isinstance(before, list) else field.default == before
+        )
+        assert name not in cfg.experiment_dict()[section]
+    old = cfg.experiment_dict()  # what a config.json of the code before the fields holds
+    run = RunDir(tmp_path / "run")
+    run.prepare(cfg)
+    (run.config_path).write_text(__import__("json").dumps(old))
+    run.check(cfg)  # resumes
+    assert RunConfig.from_dict(old) == cfg and config_digest(
+        RunConfig.from_dict(old)
+    ) == config_digest(cfg)
+    grip = dataclasses.replace(
+        cfg, buffer=dataclasses.replace(cfg.buffer, ode_grip_range=(0.8, 1.05))
+    )
+    assert list(grip.experiment_dict()["buffer"]["ode_grip_range"]) == [0.8, 1.05]
+    assert config_digest(grip) != config_digest(cfg)
+    with pytest.raises(ValueError, match="ode_grip_range"):
+        run.check(grip)

@@ -46,6 +46,8 @@ def summarize(path: Path, verify: bool = False) -> dict:
     ds = Dataset.open(path)
     t = ds.episodes
     extra = {"verified": ds.verify()} if verify else {}
+    if ds.meta.episode_params:  # e.g. the grip of an ODE grip family, per episode
+        extra["episode_params"] = {n: _stats(ds.episode_param(n)) for n in ds.meta.episode_params}
     return {
         "path": str(path),
         "meta": ds.meta.to_json(),
@@ -88,6 +90,8 @@ def run_info(args) -> int:
         )
         print(f"  return: {_fmt(s['return'])}")
         print(f"  length: {_fmt(s['length'])}")
+        for name, stats in s.get("episode_params", {}).items():
+            print(f"  {name} per episode: {_fmt(stats)}")
         if "verified" in s:
             ok = "all committed bytes match" if s["verified"] else "none (written before them)"
             print(f"  checksums: {ok}")

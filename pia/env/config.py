@@ -59,6 +59,13 @@ class EnvConfig:
     """'mixed' start: probability that a reset starts at rest on the start line."""
     actions: ActionConfig = field(default_factory=ActionConfig)
     """Delta-action integration (pia.env.actions)."""
+    grip_scale_range: tuple[float, float] = (1.0, 1.0)
+    """Per-episode grip scale [lo, hi]: at each reset a car draws a multiplier uniformly in
+    this range (from its own grip generator, seeded with the car) that multiplies the
+    surface grip for the whole episode. Not in the observation: a policy must infer it, as
+    it infers the grip in Assetto Corsa. (1, 1), the default, is the nominal car and draws
+    nothing; lo = hi > 0 is a fixed scale. The ODE grip family of data generation
+    (`buffer.ode_grip_range`, reference/sysid.md)."""
 
     def __post_init__(self) -> None:
         # Types first, so a string or NaN from a config file is named here, not met as a
@@ -103,10 +110,30 @@ class EnvConfig:
             raise ValueError(f"random_start_speed_frac must be (lo, hi), got {frac!r}") from None
         if not (np.isfinite(hi) and 0.0 <= lo <= hi):
             raise ValueError(f"random_start_speed_frac must be 0 <= lo <= hi, got {(lo, hi)}")
+        scale = self.grip_scale_range
+        numbers = (
+            isinstance(scale, tuple | list)
+            and len(scale) == 2
+            and all(
+                isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
+                for v in scale
+            )
+        )
+        if not numbers:
+            raise ValueError(f"grip_scale_range must be two numbers (lo, hi), got {scale!r}")
+        lo, hi = (float(v) for v in scale)
+        if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 < lo <= hi):
+            raise ValueError(f"grip_scale_range must be finite, 0 < lo <= hi, got {scale!r}")
+        object.__setattr__(self, "grip_scale_range", (lo, hi))
 
     @property
     def base_grip(self) -> float:
         return SURFACE_GRIP[self.surface]
+
+    @property
+    def grip_family(self) -> bool:
+        """True when episodes drive on another grip scale than the nominal 1."""
+        return self.grip_scale_range != (1.0, 1.0)
 
     @property
     def low_speed_mps(self) -> float:

@@ -33,6 +33,10 @@ MAX_LAPS = 128
 
 _SESSION_FIELDS = ("session_laps",)
 """CarState fields that `reset` keeps: the session's (the track's), not the episode's."""
+GRIP_STREAM = 0x67726970
+"""Second word of each car's grip-generator seed [seed, GRIP_STREAM] ('grip' in ASCII): the
+grip scale has a stream of its own, so drawing it leaves the car's start poses (and all
+else its generator draws) as they are without the grip family."""
 
 
 class ResetNeeded(gymnasium.error.ResetNeeded, RuntimeError):
@@ -123,6 +127,7 @@ class CarState:
     history: np.ndarray  # (N,) int, past steps available
     obs: np.ndarray  # (N, 125) current observation
     wheels_out: np.ndarray  # (N,) int, wheels outside the borders
+    grip_scale: np.ndarray  # (N,) episode's grip scale (cfg.grip_scale_range), 1 = nominal
     raceline_s_m: np.ndarray  # (N,) racing-line arclength
     gap_m: np.ndarray  # (N,) ACGym gap, negative = left of the line
     tel: Telemetry | None = None  # telemetry of the current step
@@ -167,6 +172,7 @@ class RacingCore:
         self._low_steps = int(round(cfg.low_speed_s / self.dt_s))
         self._grace_steps = int(round(cfg.low_speed_grace_s / self.dt_s))
         self.rngs = [np.random.default_rng() for _ in range(num_cars)]
+        self.grip_rngs = [np.random.default_rng() for _ in range(num_cars)]
         self.state = self._empty_state()
 
     @property
@@ -194,12 +200,15 @@ class RacingCore:
             past_controls=np.zeros((n, ob.HISTORY_LEN, 3)),
             history=np.zeros(n, dtype=np.int64), obs=np.zeros((n, ob.OBS_DIM)),
             wheels_out=np.zeros(n, dtype=np.int64), raceline_s_m=z.copy(), gap_m=z.copy(),
+            grip_scale=np.ones(n),
         )  # fmt: skip
 
     def seed(self, seeds: Sequence[int | None]) -> None:
-        """One generator per car (car i of a vector env seeded like a single env)."""
+        """One generator per car (car i of a vector env seeded like a single env), and one
+        for its grip scale from the same seed (GRIP_STREAM)."""
         for i, s in zip(range(self.n), seeds, strict=True):
             self.rngs[i] = np.random.default_rng(s)
+            self.grip_rngs[i] = np.random.default_rng(None if s is None else [s, GRIP_STREAM])
 
     def _raceline_pose(self, rl_s_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Position (K, 2) and heading (K,) on the racing line, linear between 1 m nodes."""
@@ -259,6 +268,7 @@ class RacingCore:
             value = getattr(fresh, name)
             if isinstance(value, np.ndarray):
                 getattr(st, name)[idx] = value[idx]
+        st.grip_scale[idx] = self.draw_grip_scale(idx)
         st.dyn[idx] = bucketed(self.dynamics.initial_state, (xy[:, 0], xy[:, 1], yaw, speed))
         st.gear[idx] = self.start_gear(speed)
         proj = bucketed(self.track.project, (xy, None))
@@ -272,15 +282,29 @@ class RacingCore:
         self._observe(idx, first=True)
         return st.obs
 
+    def draw_grip_scale(self, idx: np.ndarray) -> np.ndarray:
+        """Grip scales (K,) of cars `idx` starting an episode: uniform in
+        cfg.grip_scale_range from each car's grip generator; lo = hi draws nothing."""
+        lo, hi = self.cfg.grip_scale_range
+        if lo == hi:
+            return np.full(len(idx), lo)
+        return lo + (hi - lo) * np.array([self.grip_rngs[i].random() for i in idx])
+
     # -- step ----------------------------------------------------------------------------
     def grip(self) -> np.ndarray:
-        """Surface grip multiplier (N,) (Appendix B.2): green gains 1 % per `green_lap_gain`
-        start-line crossings of the session (AC's LAP_GAIN), up to 1.00."""
+        """Grip multiplier (N,) passed to the dynamics: the surface's (Appendix B.2; green
+        gains 1 % per `green_lap_gain` start-line crossings of the session, AC's LAP_GAIN, up
+        to 1.00) times the episode's grip scale (1 unless cfg.grip_scale_range says other)."""
         base = np.full(self.n, self.cfg.base_grip)
         if self.cfg.surface == "green":
             gained = 0.01 * self.state.session_laps / self.cfg.green_lap_gain
             base = np.minimum(1.0, base + gained)
-        return base
+        return base * self.state.grip_scale
+
+    def grip_scale(self) -> np.ndarray:
+        """The episode's grip scale of each car (N,), a copy: what a dataset records per
+        episode (cfg.grip_scale_range); 1 for the nominal car."""
+        return self.state.grip_scale.copy()
 
     def session_laps(self) -> np.ndarray:
         """Start-line crossings of each car's session (N,) int: the green surface's rubber,

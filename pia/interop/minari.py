@@ -146,6 +146,12 @@ def export_minari(
     meta = ds.meta
     if ds.num_episodes < 1:
         raise ValueError(f"{path}: no committed episodes to export")
+    if meta.episode_params:
+        raise ValueError(
+            f"{path}: records {list(meta.episode_params)} per episode (meta.episode_params, "
+            "e.g. an ODE grip family), which this Minari export has no place for and would "
+            "drop; not exported"
+        )
     name = name or default_name(meta)
     spec = env_spec(meta) if with_env else None
     if spec is not None:

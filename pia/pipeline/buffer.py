@@ -44,6 +44,9 @@ class DatasetSpec:
     """'driver' or 'sac': who drives this dataset (`buffer.generator`)."""
     name: str = ""
     """Folder name under RUN/datasets/ (`dataset_name`)."""
+    grip_range: tuple[float, float] = (1.0, 1.0)
+    """Per-episode grip scale range (`buffer.ode_grip_range` for ODE datasets; (1, 1), the
+    nominal car, for the target simulator's): EnvConfig.grip_scale_range."""
 
     def make_dynamics(self):
         """The registry name, or the dynamics object with the identified car of `params`."""
@@ -77,17 +80,16 @@ def dataset_specs(cfg: BufferConfig) -> list[DatasetSpec]:
     included)."""
     gens = GENERATORS[cfg.generator]
     specs = []
+    nominal = (1.0, 1.0)
     for gen in gens:
-        for source, tracks, dyn, frac, params in (
-            ("target", cfg.sim_tracks, "target", cfg.sim_fraction, ""),
-            ("ode", cfg.ode_tracks, cfg.ode_dynamics, cfg.ode_fraction, cfg.ode_params),
-        ):
-            specs += [
-                DatasetSpec(
-                    source, t, dyn, frac, params, gen, dataset_name(source, t, gen, len(gens) > 1)
-                )  # fmt: skip
-                for t in tracks
-            ]
+        for source, tracks, dyn, frac, params, grip in (
+            ("target", cfg.sim_tracks, "target", cfg.sim_fraction, "", nominal),
+            ("ode", cfg.ode_tracks, cfg.ode_dynamics, cfg.ode_fraction, cfg.ode_params,
+             cfg.ode_grip_range),
+        ):  # fmt: skip
+            for t in tracks:
+                name = dataset_name(source, t, gen, len(gens) > 1)
+                specs.append(DatasetSpec(source, t, dyn, frac, params, gen, name, grip))
     return specs
 
 
@@ -208,7 +210,16 @@ def offline_sources(cfg: RunConfig) -> tuple[str, ...]:
 
 def _driver_policy(core, b: BufferConfig):
     """The reference driver on every car, plus Gaussian action noise, single random actions
-    and occasional bursts of random actions (the documented fast alternative to SAC data)."""
+    and occasional bursts of random actions (the documented fast alternative to SAC data).
+
+    With a grip family (`buffer.ode_grip_range`) the driver is not told the episode's grip:
+    it drives every episode as on the nominal car (its speed profile and traction limit
+    assume grip 1). Its actions are then a function of what it observes, as any policy's
+    are, so they carry no hint of the hidden grip that a learner could read instead of the
+    dynamics; on low grip it drives nearer the limit, on high grip further from it (its mu
+    of 1.05 leaves a margin: from a standing start it still laps the oval and redwood at
+    grip 0.8, measured). SAC, the paper's generator, likewise learns one policy over the
+    whole family."""
     from pia.env.driver import ReferenceDriver
 
     driver = ReferenceDriver(core.track)
@@ -241,7 +252,7 @@ def generate_dataset(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -
     """Generate (or finish generating) one dataset; episodes already committed are kept."""
     import gymnasium
 
-    from pia.collect import collect, racing_meta
+    from pia.collect import collect, racing_episode_params, racing_meta
     from pia.store import Dataset, DatasetWriter
 
     b = cfg.buffer
@@ -261,6 +272,7 @@ def generate_dataset(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -
             dynamics=spec.make_dynamics(),
             max_episode_steps=b.max_episode_steps,
             start=mode,
+            grip_scale_range=spec.grip_range,
         )
         try:
             core = env.core
@@ -271,7 +283,8 @@ def generate_dataset(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -
             meta = racing_meta(env, spec.source, policy, seed, track_id=spec.track)
             with DatasetWriter(path, meta) as writer:
                 out = collect(env, _driver_policy(core, b), writer, num_episodes=n,
-                              seed=seed + stats["episodes"])  # fmt: skip
+                              seed=seed + stats["episodes"],
+                              episode_params=racing_episode_params(env))  # fmt: skip
         finally:
             env.close()
         stats["episodes"] += out["episodes"]
@@ -301,6 +314,7 @@ def _generate_sac(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -> d
         max_episode_steps=b.max_episode_steps,
         start="mixed",
         mixed_line_prob=b.line_start_fraction,
+        grip_scale_range=spec.grip_range,
     )
     try:
         return sac_generate(

@@ -2,7 +2,8 @@
 
 Each field states its rule where it is defined, `episodes: int = param(4, lo=1)`, and
 `validate(obj, section)` checks every field against its annotation (int, float, str, bool,
-tuple[str, ...]) and its rule when the object is built. A bad value raises ValueError naming
+tuple[str, ...], tuple[float, ...] or a fixed tuple[float, float]) and its rule when the
+object is built. A bad value raises ValueError naming
 the flag and the value given (`--buffer.episodes -5: must be an integer >= 1`), so a command
 stops before any work and before its run directory records the config. A new field only
 needs its `param(...)`: tests check that every field of every section has a rule.
@@ -97,6 +98,21 @@ def _check_scalar(where: str, kind: str, value: Any, r: Rule) -> None:
         raise ValueError(f"{where} {value!r}: choose one of {list(allowed)}")
 
 
+def tuple_arity(kind: str) -> int | None:
+    """Items of a fixed-length tuple annotation ('tuple[float, float]' -> 2); None for a
+    variable one ('tuple[float, ...]')."""
+    items = [t.strip() for t in kind.removeprefix("tuple[").removesuffix("]").split(",")]
+    return None if "..." in items else len(items)
+
+
+def _check_floats(where: str, kind: str, value: Any, r: Rule) -> None:
+    arity = tuple_arity(kind)
+    if not isinstance(value, tuple) or (arity is not None and len(value) != arity):
+        raise ValueError(f"{where} {value!r}: must be {arity or 'a list of'} numbers")
+    for item in value:
+        _check_scalar(f"{where} entry", "float", item, r)
+
+
 def validate(obj: Any, section: str) -> None:
     """Check every field of the dataclass instance `obj` (flags `--section.field`)."""
     for f in dataclasses.fields(obj):
@@ -118,6 +134,8 @@ def validate(obj: Any, section: str) -> None:
             if rule.unique and len(set(value)) != len(value):
                 repeated = sorted({v for v in value if value.count(v) > 1})
                 raise ValueError(f"{where} repeats {repeated}: list each once")
+        elif kind.startswith("tuple[float"):
+            _check_floats(where, kind, value, rule)
         elif kind == "bool":
             if not isinstance(value, bool):
                 raise ValueError(f"{where} {value!r}: must be true or false")

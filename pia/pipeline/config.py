@@ -11,6 +11,7 @@ run; the baselines' sections (`fowm`, `iql`, `sac`) live in pia.pipeline.method_
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -87,6 +88,14 @@ class BufferConfig:
     fit` (e.g. reference/sysid_f3_identified.json), or '' for the nominal F3 car of Appendix
     C. Relative paths are relative to the working directory; the dataset manifests record the
     parameters' digest."""
+    ode_grip_range: tuple[float, float] = param((1.0, 1.0), lo=0.5, hi=1.2)
+    """Grip-parameterised ODE family: each episode of the ODE datasets (never the target
+    simulator's) drives on a grip scale drawn uniformly in [lo, hi], times the surface grip,
+    and its dataset records the scale per episode; the observation does not show it (the
+    agent must infer the grip, as in AC). (1, 1): the nominal car. E.g. 0.8 1.05 covers
+    Appendix B.2's dusty 0.86 and green 0.94 (reference/sysid.md). Bounded to [0.5, 1.2]:
+    well beyond any AC surface either way, while the Table 4 tyre model (fitted at nominal
+    grip) is not extrapolated to ice or to a grip no surface has."""
     generator: str = param("driver", choices=("driver", "sac", "sac+driver"))
     """'driver': the reference driver with exploration noise (fast, documented alternative);
     'sac': SAC trained per track and dataset (the paper's generator, Section 4.1);
@@ -133,6 +142,11 @@ class BufferConfig:
         validate(self, "buffer")
         for entry in self.datasets:
             parse_dataset(entry)
+        lo, hi = self.ode_grip_range
+        if lo > hi:
+            raise ValueError(
+                f"{flag('buffer', 'ode_grip_range')} {lo:g} {hi:g}: must be LO HI with LO <= HI"
+            )
         if self.ode_params:
             from pia.sysid.params_file import load_car_params
 
@@ -346,15 +360,33 @@ class RunConfig:
 
     def experiment_dict(self) -> dict[str, Any]:
         """`to_dict` without `method`: what config.json records and the digests cover, so
-        every method of one experiment shares its run directory, datasets and buffer."""
+        every method of one experiment shares its run directory, datasets and buffer. A
+        field of ADDED_FIELDS at the value that means 'as before it existed' is left out, so
+        run directories made before it was added resume (their config.json and checkpoint
+        digests do not name it)."""
         blob = self.to_dict()
         del blob["method"]
+        for (section, name), before in ADDED_FIELDS.items():
+            if _json(blob[section][name]) == before:
+                del blob[section][name]
         return blob
 
     @classmethod
     def from_dict(cls, blob: dict[str, Any]) -> RunConfig:
         """Inverse of `to_dict`; unknown keys are an error naming them."""
         return _from_dict(cls, blob, "config")
+
+
+ADDED_FIELDS: dict[tuple[str, str], Any] = {
+    ("buffer", "ode_grip_range"): [1.0, 1.0],
+}
+"""(section, field) -> its value (as JSON) that reproduces the behaviour before the field
+existed, which must be its default: fields added after run directories were made. Add a new
+field here when it is added, so that earlier runs (experiment cells above all) resume."""
+
+
+def _json(value: Any) -> Any:
+    return json.loads(json.dumps(value))
 
 
 def _from_dict(cls, blob: dict[str, Any], where: str):

@@ -11,6 +11,8 @@ import textwrap
 from functools import cache
 from typing import Any
 
+from pia.pipeline.checks import tuple_arity
+
 _BOOLS = {"true": True, "false": False, "1": True, "0": False, "on": True, "off": False}
 
 
@@ -52,13 +54,18 @@ def add_flags(parser: argparse.ArgumentParser, cls: type, prefix: str = "") -> N
             continue
         # argparse %-formats help text: a literal '%' in a docstring must be doubled
         kwargs: dict[str, Any] = {"default": None, "help": docs.get(f.name, "").replace("%", "%%")}
+        kwargs["metavar"] = f.name.upper()
         if f.type in _SCALARS:
             kwargs["type"] = _SCALARS[f.type]
         elif str(f.type).startswith("tuple[str"):
             kwargs["nargs"] = "*"
+        elif str(f.type).startswith("tuple[float"):  # a range (LO HI) or a list of numbers
+            kwargs["type"], kwargs["nargs"] = float, tuple_arity(str(f.type)) or "*"
+            if kwargs["nargs"] == 2:
+                kwargs["metavar"] = ("LO", "HI")
         else:
             continue
-        parser.add_argument(f"--{name}", dest=f"cfg:{name}", metavar=f.name.upper(), **kwargs)
+        parser.add_argument(f"--{name}", dest=f"cfg:{name}", **kwargs)
 
 
 def overrides(args: argparse.Namespace) -> dict[str, Any]:

@@ -21,7 +21,7 @@ import jax
 import numpy as np
 
 from pia import checkpoint
-from pia.collect import EpisodeRecorder, VectorStepper, racing_meta
+from pia.collect import EpisodeRecorder, VectorStepper, racing_episode_params, racing_meta
 from pia.progress import Progress
 from pia.sac import agent
 from pia.sac.config import SACConfig
@@ -324,7 +324,8 @@ def generate_dataset(
 ) -> dict:
     """The paper's dataset generator (Sec. 4.1): train SAC from scratch in `env` for `steps`
     env steps and log every finished episode (at the end also the open ones, as truncated)
-    to the dataset at `path` (track and source ids in its meta). With `checkpoint_path`, an
+    to the dataset at `path` (track and source ids in its meta; each episode's grip scale
+    when `env` draws one, pia.collect.racing_episode_params). With `checkpoint_path`, an
     existing checkpoint is resumed first (episodes restart; episodes already in the dataset
     stay). Returns counts and the mean return."""
     from pia.store import DatasetWriter
@@ -343,7 +344,7 @@ def generate_dataset(
         train_config=dataclasses.asdict(tcfg),
     )
     with DatasetWriter(path, meta) as writer:
-        recorder = EpisodeRecorder(writer, env.num_envs)
+        recorder = EpisodeRecorder(writer, env.num_envs, racing_episode_params(env))
         trainer = Trainer(env, cfg, tcfg, recorder=recorder)
         if checkpoint_path and Path(checkpoint_path).with_suffix(".json").exists():
             trainer.restore(checkpoint_path)

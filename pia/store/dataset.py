@@ -18,7 +18,13 @@ import numpy as np
 
 from pia.store.integrity import FieldFile, check_field, read_data, verify_blocks
 from pia.store.manifest import Manifest, read_manifest_full
-from pia.store.schema import NPY_HEADER_BYTES, Counts, DatasetError, field_table
+from pia.store.schema import (
+    EPISODE_PARAMS,
+    NPY_HEADER_BYTES,
+    Counts,
+    DatasetError,
+    field_table,
+)
 
 
 @dataclass(frozen=True)
@@ -67,6 +73,8 @@ class Inspection:
     manifest: Manifest
     files: dict[str, FieldFile]
     episodes: EpisodeTable
+    params: dict[str, np.ndarray]
+    """meta.episode_params name -> its values (E,) float64."""
 
 
 def inspect(path: Path) -> Inspection:
@@ -84,6 +92,11 @@ def inspect(path: Path) -> Inspection:
             raise DatasetError(f"{ff.file}: holds bytes other than 0 and 1 (not booleans)")
         cols[attr] = np.frombuffer(raw[name], ff.spec.dtype).copy()
     table = EpisodeTable(**cols)
+    params = {}
+    for name in m.meta.episode_params:
+        ff = files[f"episode_{name}"]
+        raw[ff.spec.name] = read_data(ff, 0, ff.data_bytes)
+        params[name] = np.frombuffer(raw[ff.spec.name], ff.spec.dtype).copy()
 
     def verify_tables() -> None:
         if m.checksums is not None:
@@ -92,6 +105,7 @@ def inspect(path: Path) -> Inspection:
 
     try:
         _check_episodes(path, table, m.counts)
+        _check_params(path, params)
     except DatasetError as bad:  # name the damaged file, and what its damage implies
         try:
             verify_tables()
@@ -99,7 +113,7 @@ def inspect(path: Path) -> Inspection:
             raise DatasetError(f"{crc}; so {bad}") from None
         raise
     verify_tables()
-    return Inspection(m, files, table)
+    return Inspection(m, files, table, params)
 
 
 def _map(ff: FieldFile, random_access: bool | None) -> np.ndarray:
@@ -167,6 +181,7 @@ class Dataset:
         self.checksums, self._files = m.checksums, ins.files
         self.obs, self.action, self.reward = maps["obs"], maps["action"], maps["reward"]
         self.episodes = ins.episodes
+        self._params = ins.params
         return True
 
     def _check_grew(self, ins: Inspection) -> None:
@@ -174,8 +189,12 @@ class Dataset:
         if m.meta != self.meta:
             raise DatasetError(f"{self.path}: meta changed while open")
         e = len(old.length)
-        same = m.counts.episodes >= e and all(
-            np.array_equal(getattr(ins.episodes, a)[:e], getattr(old, a)) for a in _TABLE_FIELDS
+        same = (
+            m.counts.episodes >= e
+            and all(
+                np.array_equal(getattr(ins.episodes, a)[:e], getattr(old, a)) for a in _TABLE_FIELDS
+            )
+            and all(np.array_equal(ins.params[n][:e], v) for n, v in self._params.items())
         )
         if m.commit <= self.commit or not same:
             raise DatasetError(
@@ -212,6 +231,16 @@ class Dataset:
     def returns(self) -> np.ndarray:
         """(E,) float64 undiscounted return of each episode."""
         return self.episodes.ret.copy()
+
+    def episode_param(self, name: str) -> np.ndarray:
+        """(E,) float64 value of the per-episode parameter `name` (schema.EPISODE_PARAMS,
+        e.g. "grip": the grip scale each episode drove on); its nominal value (grip 1.0) for
+        every episode of a dataset that does not record it (meta.episode_params)."""
+        if name not in EPISODE_PARAMS:
+            raise KeyError(f"episode parameter {name!r}: known are {sorted(EPISODE_PARAMS)}")
+        if name in self._params:
+            return self._params[name].copy()
+        return np.full(self.num_episodes, EPISODE_PARAMS[name].nominal)
 
     @property
     def label(self) -> str:
@@ -254,6 +283,10 @@ class DatasetView:
     def returns(self) -> np.ndarray:
         return self.episodes.ret.copy()
 
+    def episode_param(self, name: str) -> np.ndarray:
+        """(E',) values of the selected episodes (`Dataset.episode_param`)."""
+        return self.base.episode_param(name)[self.episode_idx]
+
 
 def _episode(ds, table: EpisodeTable, i: int) -> dict[str, np.ndarray | bool]:
     if not -len(table.length) <= i < len(table.length):
@@ -290,6 +323,19 @@ def _check_episodes(path: Path, table: EpisodeTable, counts: Counts) -> None:
             f"{path / 'episode_length.npy'}: episode lengths sum to {int(n.sum())}, manifest "
             f"commits {counts.transitions} transitions"
         )
+
+
+def _check_params(path: Path, params: dict[str, np.ndarray]) -> None:
+    """Per-episode parameters must be finite and > 0 (schema.EpisodeParam)."""
+    for name, values in params.items():
+        bad = np.flatnonzero(~(np.isfinite(values) & (values > 0.0)))
+        if len(bad):
+            first = float(values[bad[0]])
+            raise DatasetError(
+                f"{path / f'episode_{name}.npy'}: episode {bad[0]} has {name} {first!r}, "
+                f"not finite and > 0 ({len(bad)} such episodes): the file is damaged; restore "
+                "the dataset from a copy"
+            )
 
 
 def subsample(dataset: Dataset | DatasetView, fraction: float, seed: int) -> DatasetView:

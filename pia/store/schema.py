@@ -43,6 +43,42 @@ def is_int(value) -> bool:
 
 
 @dataclass(frozen=True)
+class EpisodeParam:
+    """A scalar that a generator drew per episode and the policy never observed, stored in
+    the optional field `episode_<name>` (<f8, one row per episode) of datasets whose
+    `meta.episode_params` names it. Values must be finite and > 0."""
+
+    unit: str
+    description: str
+    nominal: float
+    """Value of every episode of a dataset that does not record it (older datasets, and
+    data generated without the family)."""
+
+
+EPISODE_PARAMS: dict[str, EpisodeParam] = {
+    "grip": EpisodeParam(
+        "multiplier of the surface grip of meta.surface",
+        "grip scale drawn at the episode's reset (ODE grip family, buffer.ode_grip_range): "
+        "the dynamics ran on surface grip x this value",
+        1.0,
+    ),
+}
+"""The per-episode parameters a dataset may record (reference/store.md, "Per-episode
+parameters")."""
+
+
+def check_episode_param(where: str, value: Any) -> float:
+    """`value` as a float if it is a real number, finite and > 0 (a grip scale or another
+    physical multiplier), else DatasetError naming `where`."""
+    ok = isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+        value, bool | np.bool_
+    )
+    if not ok or not (math.isfinite(value) and value > 0.0):
+        raise DatasetError(f"{where}: {value!r} must be a finite number > 0")
+    return float(value)
+
+
+@dataclass(frozen=True)
 class DatasetMeta:
     """What a dataset holds and how it was made; stored in the manifest, checked on append and
     on merge (samplers refuse datasets whose layout or action semantics differ)."""
@@ -74,6 +110,11 @@ class DatasetMeta:
     """pia.__version__ of the writer; filled in by DatasetWriter when empty."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Free-form JSON-serialisable provenance (config, host, notes)."""
+    episode_params: tuple[str, ...] = ()
+    """Names of EPISODE_PARAMS recorded per episode (field `episode_<name>` each), e.g.
+    ("grip",) for the ODE grip family; () for datasets that record none, and then absent
+    from the manifest, so that datasets written before it read (and fingerprint) as they
+    were."""
 
     def __post_init__(self) -> None:
         for name in ("obs_layout", "action_semantics", "track_id", "source_id"):
@@ -102,9 +143,24 @@ class DatasetMeta:
         # As it will read back from the manifest (tuples become lists, keys strings), so that
         # a writer's meta compares equal to the stored one.
         object.__setattr__(self, "extra", json.loads(text))
+        names = self.episode_params
+        if not isinstance(names, tuple | list) or not all(isinstance(n, str) for n in names):
+            raise ValueError(f"DatasetMeta.episode_params must be a list of names, got {names!r}")
+        unknown = sorted(set(names) - set(EPISODE_PARAMS))
+        if unknown or len(set(names)) != len(names):
+            raise ValueError(
+                f"DatasetMeta.episode_params {list(names)}: each of {sorted(EPISODE_PARAMS)} "
+                f"at most once (unknown: {unknown})"
+            )
+        object.__setattr__(self, "episode_params", tuple(names))
 
     def to_json(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        blob = dataclasses.asdict(self)
+        if self.episode_params:
+            blob["episode_params"] = list(self.episode_params)
+        else:  # absent, as in every manifest written before per-episode parameters existed
+            del blob["episode_params"]
+        return blob
 
     @classmethod
     def from_json(cls, blob: dict[str, Any]) -> DatasetMeta:
@@ -255,6 +311,10 @@ def field_table(meta: DatasetMeta) -> tuple[FieldSpec, ...]:
             (),
             "reward units of the env",
             "undiscounted sum of the episode's rewards (float64)",
+        ),
+        *(
+            FieldSpec(f"episode_{name}", "episode", "<f8", (), p.unit, p.description)
+            for name, p in ((n, EPISODE_PARAMS[n]) for n in meta.episode_params)
         ),
     )
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import fcntl
 import os
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,7 @@ from pia.store.schema import (
     DatasetError,
     DatasetMeta,
     FieldSpec,
+    check_episode_param,
     field_table,
     first_meta_difference,
     is_int,
@@ -319,12 +321,22 @@ class DatasetWriter:
 
     # ---- whole episodes -------------------------------------------------------------------
 
-    def add_episode(self, obs, action, reward, terminated: bool, truncated: bool) -> None:
+    def add_episode(
+        self,
+        obs,
+        action,
+        reward,
+        terminated: bool,
+        truncated: bool,
+        params: Mapping[str, float] | None = None,
+    ) -> None:
         """Commit one episode: obs (T+1, D) with the final observation, action (T, A),
-        reward (T,); T >= 1. Refused (ValueError, nothing written): wrong shapes, dtypes
-        other than bool/int/real float, NaN/inf, values beyond float32. If writing fails
-        (disk full, ...) the dataset stays exactly as committed before: the manifest is
-        only replaced after every row is written."""
+        reward (T,); T >= 1; `params` the episode's value of each of meta.episode_params
+        (e.g. {"grip": 0.93}; none for a dataset that records none). Refused (ValueError,
+        nothing written): wrong shapes, dtypes other than bool/int/real float, NaN/inf,
+        values beyond float32, missing or unexpected params, a param not finite and > 0.
+        If writing fails (disk full, ...) the dataset stays exactly as committed before:
+        the manifest is only replaced after every row is written."""
         if self._files is None:
             raise RuntimeError("DatasetWriter is closed")
         num_steps = len(np.asarray(reward).reshape(-1)) if np.ndim(reward) == 1 else -1
@@ -337,6 +349,12 @@ class DatasetWriter:
         for name, flag in (("terminated", terminated), ("truncated", truncated)):
             if not isinstance(flag, bool | np.bool_):
                 raise DatasetError(f"{name} must be a bool, got {flag!r}")
+        given = dict(params or {})
+        if set(given) != set(meta.episode_params):
+            raise DatasetError(
+                f"params: got {sorted(given)}, the dataset records {list(meta.episode_params)} "
+                "per episode (meta.episode_params)"
+            )
         c = self.counts
         rows = {
             "obs": obs,
@@ -349,6 +367,8 @@ class DatasetWriter:
             "episode_truncated": [bool(truncated)],
             "episode_return": [reward.sum(dtype=np.float64)],
         }
+        for name, value in given.items():
+            rows[f"episode_{name}"] = [check_episode_param(f"params[{name!r}]", value)]
         blocks = {}
         for spec in field_table(meta):
             data = np.ascontiguousarray(rows[spec.name], dtype=spec.dtype)
@@ -392,16 +412,20 @@ class DatasetWriter:
         for key, value in zip(("action", "reward", "obs"), checked, strict=True):
             self._pending[key].append(value)
 
-    def end_episode(self, terminated: bool, truncated: bool) -> None:
-        """Commit the live episode (it must have at least one step)."""
+    def end_episode(
+        self, terminated: bool, truncated: bool, params: Mapping[str, float] | None = None
+    ) -> None:
+        """Commit the live episode (it must have at least one step; `params` as in
+        add_episode)."""
         if self._pending is None:
             raise RuntimeError("end_episode before start_episode")
         if not self._pending["action"]:
             raise DatasetError("end_episode: the episode has no step (T >= 1 required)")
         p = self._pending
         self.add_episode(
-            np.stack(p["obs"]), np.stack(p["action"]), np.stack(p["reward"]), terminated, truncated
-        )
+            np.stack(p["obs"]), np.stack(p["action"]), np.stack(p["reward"]), terminated,
+            truncated, params,
+        )  # fmt: skip
         self._pending = None
 
     # ---- lifetime -------------------------------------------------------------------------
