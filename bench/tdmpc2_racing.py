@@ -27,11 +27,13 @@ from pia.pipeline.finetune import source_name
 
 
 def planner_policy(
-    path: Path, cfg: RunConfig, num_cars: int, policy_prior: bool = False, **planner
-):
+    path: Path, cfg: RunConfig, num_cars: int, policy_prior: bool = False,
+    explore: bool = False, **planner,
+):  # fmt: skip
     """policy(core) -> actions (N, 3): the checkpoint's MPPI planner (or its policy prior
-    pi with `policy_prior`), no exploration noise, one warm start per car. `planner`:
-    TDMPC2Config fields to change for planning only (e.g. uncertainty, uncertainty_coef)."""
+    pi with `policy_prior`), one warm start per car, without exploration noise unless
+    `explore` (the noise finetuning episodes are driven with). `planner`: TDMPC2Config
+    fields to change for planning only (e.g. uncertainty, uncertainty_coef)."""
     from pia.tdmpc2 import agent
 
     state, tcfg = agent.load(path)
@@ -44,12 +46,12 @@ def planner_policy(
         obs = core.state.obs.astype(np.float32)
         if policy_prior:
             box["state"], action = agent.act_policy(
-                box["state"], tcfg, obs, track_ids, source_ids, explore=False
+                box["state"], tcfg, obs, track_ids, source_ids, explore=explore
             )
             return np.asarray(action, np.float64)
         first = np.full(num_cars, box["first"])
         box["state"], out = agent.act(
-            box["state"], tcfg, obs, track_ids, source_ids, box["mean"], first, explore=False
+            box["state"], tcfg, obs, track_ids, source_ids, box["mean"], first, explore=explore
         )
         box["mean"], box["first"] = np.asarray(out.mean), False
         return np.asarray(out.action, np.float64)
@@ -97,6 +99,8 @@ def main() -> None:
     p.add_argument("--uncertainty", default=None, help="plan with this penalty form instead")
     p.add_argument("--uncertainty-coef", type=float, default=None, help="and coefficient")
     p.add_argument("--max-std", type=float, default=None, help="plan with this MPPI max std")
+    p.add_argument("--explore", action="store_true",
+                   help="drive with the exploration noise of finetuning episodes")  # fmt: skip
     p.add_argument(
         "--prior-mean", action="store_true", default=None,
         help="plan from the policy prior's trajectory (TDMPC2Config.prior_mean)",
@@ -132,9 +136,14 @@ def main() -> None:
             if v is not None
         }
         tag = "".join(f" {k}={v}" for k, v in planner.items())
-        policies[f"tdmpc2 {name} (MPPI{tag})"] = planner_policy(path, cfg, args.cars, **planner)
+        tag += " explore" if args.explore else ""
+        policies[f"tdmpc2 {name} (MPPI{tag})"] = planner_policy(
+            path, cfg, args.cars, explore=args.explore, **planner
+        )
         if args.policy_prior:
-            policies[f"tdmpc2 {name} (pi)"] = planner_policy(path, cfg, args.cars, True)
+            policies[f"tdmpc2 {name} (pi{' explore' if args.explore else ''})"] = planner_policy(
+                path, cfg, args.cars, True, explore=args.explore
+            )
     print(
         f"track {f.track} ({core.length_m:.0f} m), dynamics {f.dynamics}, start {args.start}, "
         f"{args.cars} cars, cap {args.max_steps} steps"

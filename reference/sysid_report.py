@@ -226,9 +226,13 @@ one at grip 1); the same steering at a flying start on the oval reaches 0.707 x 
 lateral acceleration at grip 0.7 as at 1.0; the default leaves the env goldens and the
 datasets' fingerprints unchanged.
 
-**Not run yet:** the experiment the family is for, on the held-out tracks: (a) target data
-only (PIA-MBRL-AC), (b) plus nominal ODE data, (c) plus the grip family, (d) plus the
-identified ODE. No result exists and none is claimed here.
+**Not run yet:** the experiment the family is for, `python cli.py experiment grip --preset
+default` (pia/experiments/definitions.py; reference/experiments.md): (a) target data only
+(PIA-MBRL-AC), (b) plus nominal ODE data, (c) plus the grip family (0.8-1.05), (d) plus the
+identified ODE (reference/sysid_f3_identified.json), each finetuned on sequoia (the SIL
+stand-in) dusty, green and optimal, 3 seeds, one stage B per row and seed. Its question: does
+(c) close at least half of the optimal -> dusty loss that (b) leaves? No result exists and
+none is claimed here.
 """
 """Text of the grip-family section (no measurement here: the flag and what it does)."""
 

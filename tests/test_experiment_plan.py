@@ -2,6 +2,7 @@
 and bad flags refused before any work (pia.experiments.definitions, methods, plan)."""
 
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
@@ -168,3 +169,29 @@ def test_run_cells_read_stage_c_episodes_where_their_method_keeps_them(tmp_path)
         (cell.run_dir / sub).mkdir(parents=True)
         (cell.run_dir / sub / "finetune-0000.json").write_text(json.dumps({"episode": 0}))
         assert cell.episodes() == [{"episode": 0}]
+
+
+def test_grip_experiment_generates_its_own_ode_datasets_once(tmp_path):
+    """Issue 19's comparison: the grip family's and the identified car's ODE datasets are
+    datasets of their own (flags in the build-buffer command, named -grip / -sysid), shared
+    by the cells that use them; the target-simulator datasets are everyone's; the identified
+    car's file is passed absolute."""
+    plan = make_plan(EXPERIMENTS["grip"], tmp_path, seeds=1, preset="default")
+    ds = [c for c in plan.cells if c.kind == "dataset"]
+    grip = [c for c in ds if "-grip-" in c.id]
+    sysid = [c for c in ds if "-sysid-" in c.id]
+    nominal = [c for c in ds if c.id.startswith("datasets/ode-") and c not in grip + sysid]
+    assert len(grip) == len(sysid) == len(nominal) == 3  # the ODE of the 3 test tracks
+    assert all("--buffer.ode_grip_range" in c.argv for c in grip)
+    files = [c.argv[c.argv.index("--buffer.ode_params") + 1] for c in sysid]
+    assert all(Path(f).is_absolute() and Path(f).exists() for f in files)
+    fam = plan.run_cells("ODE grip family", "sequoia-dusty")[0]
+    assert {n for n in fam.needs if "-grip-" in n} == {c.id for c in grip}
+    assert not any(n in fam.needs for n in (c.id for c in nominal))
+    targets = {c.id for c in ds if c.id.startswith("datasets/target-")}
+    assert targets <= set(fam.needs) and targets <= set(
+        plan.run_cells("PIA-MBRL-AC", "sequoia")[0].needs
+    )
+    # one stage B per row and seed: the dusty cell pretrains, green and optimal take it
+    green = plan.run_cells("ODE grip family", "sequoia-green")[0]
+    assert green.after == (fam.id,)

@@ -31,6 +31,12 @@ class Data:
     """Share of each ODE dataset's episodes in the buffer (Appendix F.7)."""
     ode_dynamics: str = "ode"
     """'ode' or 'ode_simplified' (Appendix F.9)."""
+    ode_flags: tuple[str, ...] = ()
+    """Extra `build-buffer` flags of its ODE datasets, e.g. the grip family
+    ('--buffer.ode_grip_range', '0.8', '1.05') or an identified car ('--buffer.ode_params',
+    FILE): other datasets than the nominal ODE's, generated once for every row using them."""
+    ode_tag: str = ""
+    """Readable suffix of those datasets' folder names ('grip', 'sysid')."""
 
 
 @dataclass(frozen=True)
@@ -94,6 +100,12 @@ _PAPER = tuple(Task(c, paper=c, family="paper") for c in ("IND", "RBR", "SIL"))
 _SIL = Task("sequoia", paper="SIL")
 _MAIN = tuple(_row(m) for m in ("iql", "sac", "fowm", "pia-ac", "pia"))
 _SUMMARIES = (("Table 1", "best_lap_s"), ("Table 2", "miles_per_failure"))
+GRIP_FAMILY = ("0.8", "1.05")
+"""The grip family's range: covers Appendix B.2's dusty (0.86) and green (0.94) surfaces and
+a little above nominal (reference/sysid.md)."""
+IDENTIFIED_CAR = "reference/sysid_f3_identified.json"
+"""The car `cli.py sysid fit` identified from target telemetry (reference/sysid.md);
+relative to the repository root, where `cli.py` runs."""
 _NO_MASK = (
     "the F.4 masks (pia.env.observation GEOMETRY_INDICES / DYNAMICS_INDICES) are wired to "
     "no flag of `cli.py run` yet (masking the other group on ODE samples)"
@@ -163,6 +175,18 @@ EXPERIMENTS: dict[str, Experiment] = {
                 unavailable="SAC's offline warm start on ODE data before online SAC is no "
                             "option of `cli.py run --method sac`"),
         ), (_SIL,)),
+        Experiment("grip", "issue 19 (beyond the paper): a grip-parameterised ODE family and "
+                   "the identified ODE on the surfaces the nominal ODE does not cover", (
+            _row("pia-ac", "Table 7"),
+            _row("pia", "Table 7"),
+            Row("ODE grip family", "pia",
+                Data(ode_flags=("--buffer.ode_grip_range", *GRIP_FAMILY), ode_tag="grip"),
+                paper=("Table 7", "PIA-MBRL-ODE")),
+            Row("ODE identified", "pia",
+                Data(ode_flags=("--buffer.ode_params", IDENTIFIED_CAR), ode_tag="sysid"),
+                paper=("Table 7", "PIA-MBRL-ODE")),
+        ), (Task("sequoia", "dusty", "SIL dusty"), Task("sequoia", "green", "SIL green"),
+            _SIL)),
         Experiment("tiny", "test experiment: PIA-MBRL-ODE on redwood, smoke preset, smaller",
                    (_row("pia", data=Data(sim="1T", ode="redwood")),),
                    (Task("redwood", paper="RBR"),), seeds=2, preset="smoke",

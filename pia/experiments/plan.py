@@ -25,7 +25,7 @@ import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pia.experiments.definitions import Experiment, Row, Task
+from pia.experiments.definitions import Data, Experiment, Row, Task
 from pia.experiments.methods import MethodUnavailable, method_command
 from pia.pipeline.buffer import dataset_names
 from pia.pipeline.config import MAX_SEED
@@ -134,6 +134,20 @@ def _dataset_seed(seed: int, source: str, track: str, dynamics: str) -> int:
     return seed * 1000 + zlib.crc32(f"{source}:{track}:{dynamics}".encode()) % 1000
 
 
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def _repo_files(argv: list[str]) -> list[str]:
+    """The command with the relative file of `--buffer.ode_params` (a file of this
+    repository, e.g. reference/sysid_f3_identified.json) made absolute, so a cell runs from
+    any working directory; the cell's identity keeps the relative name."""
+    out = list(argv)
+    for k, item in enumerate(out[:-1]):
+        if item == "--buffer.ode_params" and out[k + 1] and not Path(out[k + 1]).is_absolute():
+            out[k + 1] = str(REPO_ROOT / out[k + 1])
+    return out
+
+
 def _hash(argv: list[str]) -> str:
     return digest(argv).removeprefix("sha256:")[:8]
 
@@ -227,18 +241,20 @@ def make_plan(
     generator = _buffer_generator(preset, data_flags)
     datasets: dict[str, Cell] = {}
 
-    def dataset_cell(source: str, track: str, dynamics: str, seed: int) -> Cell:
+    def dataset_cell(source: str, track: str, dynamics: str, seed: int, data: Data) -> Cell:
         argv = ["build-buffer", "--preset", preset, "--buffer.sim_tracks"]
         argv += [track] if source == "target" else []
         argv += ["--buffer.ode_tracks"] + ([track] if source == "ode" else [])
         if source == "ode" and dynamics != "ode":
             argv += ["--buffer.ode_dynamics", dynamics]
-        argv += ["--finetune.track", track, *data_flags]
+        extra = data.ode_flags if source == "ode" else ()
+        argv += [*extra, "--finetune.track", track, *data_flags]
         tag = f"{source}-{track}" + ("" if dynamics in ("ode", "target") else f"-{dynamics}")
+        tag += f"-{data.ode_tag}" if extra and data.ode_tag else ""
         cid = f"datasets/{tag}-{_hash(argv)}/seed-{seed}"
         if cid not in datasets:
             s = _dataset_seed(seed, source, track, dynamics)
-            full = (*argv, "--run-dir", str(root / cid), "--seed", str(s))
+            full = (*_repo_files(argv), "--run-dir", str(root / cid), "--seed", str(s))
             datasets[cid] = Cell("dataset", cid, full, seed, resources={"num_cpus": 1})
         return datasets[cid]
 
@@ -253,7 +269,7 @@ def make_plan(
                           for t in _split_tracks(d.ode, task.family)]  # fmt: skip
                 needs, entries = [], []
                 for source, track, dyn, frac in specs:
-                    dcell = dataset_cell(source, track, dyn, seed)
+                    dcell = dataset_cell(source, track, dyn, seed, d)
                     needs.append(dcell.id)
                     for name in dataset_names(source, track, generator):
                         rel = f"{dcell.id}/datasets/{name}"
