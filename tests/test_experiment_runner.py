@@ -139,6 +139,37 @@ def test_cells_that_wait_on_another_process_are_left_for_later(tmp_path, fake):
     assert all(cell_state(c) == DONE for c in plan.cells)
 
 
+def test_export_restores_finished_cells_without_regenerating_their_datasets(tmp_path, fake):
+    """The small files of finished run cells, copied into a fresh root, make those cells
+    done; the datasets only they read are not generated again; the rest still runs."""
+    import shutil
+
+    from pia.experiments.runner import export
+
+    plan = make_plan(EXPERIMENTS["tiny"], tmp_path / "a")
+    run_sequential(plan, log=lambda _: None)
+    seed0 = next(c for c in plan.cells if c.kind == "run" and c.seed == 0)
+    (seed0.run_dir / "episodes").mkdir()
+    (seed0.run_dir / "episodes" / "finetune-0000.json").write_text("{}")
+    (seed0.run_dir / "datasets" / "big.npy").parent.mkdir(parents=True)
+    (seed0.run_dir / "datasets" / "big.npy").write_text("not exported")
+    ids = export(plan, tmp_path / "export")
+    assert (
+        len(ids) == 2
+        and (tmp_path / "export" / seed0.id / "episodes" / "finetune-0000.json").exists()
+    )
+    assert not (tmp_path / "export" / seed0.id / "datasets").exists()
+    assert not any((tmp_path / "export").glob("datasets/*"))  # dataset cells: not exported
+    fresh = make_plan(EXPERIMENTS["tiny"], tmp_path / "b")
+    shutil.copytree(tmp_path / "export", tmp_path / "b")
+    seed1 = next(c for c in fresh.cells if c.kind == "run" and c.seed == 1)
+    shutil.rmtree(seed1.run_dir)  # as if seed 1 had not finished
+    fake.calls.clear()
+    run_sequential(fresh, log=lambda _: None)
+    assert sorted(fake.calls) == sorted(str(fresh.root / i) for i in (*seed1.needs, seed1.id))
+    assert fresh.run_cells(seed0.row, seed0.task)[0].episodes() == [{}]
+
+
 def test_tasks_filter_and_unknown_task(tmp_path):
     plan = make_plan(EXPERIMENTS["rq1"], tmp_path, methods=("sac",), seeds=1, tasks=("oval",))
     assert {c.task for c in plan.cells if c.kind == "run"} == {"oval"}

@@ -33,6 +33,12 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.status:
         print(format_status(plan, status(plan)))
         return 0
+    if args.export:
+        from pia.experiments.runner import export
+
+        ids = export(plan, Path(args.export))
+        print(f"exported the small files of {len(ids)} finished run cells to {args.export}")
+        return 0
     if not args.report_only:
         if args.executor == "ray":
             from pia.experiments.ray_executor import connect
@@ -101,4 +107,7 @@ def register(subparsers) -> None:
     p.add_argument("--cpus-per-cell", type=float, default=1.0, help="Ray CPUs per run cell")
     p.add_argument("--gpus-per-cell", type=float, default=0.0, help="Ray GPUs per run cell")
     p.add_argument("--no-plots", action="store_true", help="tables only")
+    p.add_argument("--export", default=None, metavar="DIR", help="copy the small files of "
+                   "the finished run cells (episodes, reports, configs) to DIR, the same tree "
+                   "as the root; run nothing")  # fmt: skip
     p.set_defaults(func=cmd_experiment)

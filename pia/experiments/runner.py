@@ -190,10 +190,17 @@ def busy_here(cell: Cell) -> bool:
 
 
 def todo_cells(plan: Plan, log: Callable[[str], None]) -> list[Cell]:
-    """The cells an executor runs: not done and not running in a live process here."""
+    """The cells an executor runs: not done, not running in a live process here, and (for a
+    dataset cell) read by a run cell that is not done: a dataset whose every reader has
+    finished is not generated again (e.g. after the small files of finished cells were
+    restored from an export on a fresh machine)."""
+    unfinished = [c for c in plan.cells if c.kind == "run" and cell_state(c) != DONE]
+    needed = {n for c in unfinished for n in c.needs}
     out = []
     for cell in plan.cells:
         if cell_state(cell) == DONE:
+            continue
+        if cell.kind == "dataset" and cell.id not in needed:
             continue
         if busy_here(cell):
             log(f"{cell.id}: running in another process on this host; left to it")
@@ -211,6 +218,43 @@ def waits_on(cell: Cell, plan: Plan) -> list[str]:
     dataset cell it needs, or the cell whose stage B it takes (`Cell.after`)."""
     ids = (*cell.needs, *cell.after)
     return [i for i in ids if cell_state(plan.cell(i)) != DONE and busy_here(plan.cell(i))]
+
+
+EXPORTED = (
+    "cell.json",
+    "config.json",
+    "buffer.json",
+    "report/appendix_e.csv",
+    "report/appendix_e.md",
+    "report/methods.json",
+    "episodes/*.json",
+    "methods/*/episodes/*.json",
+    "baselines.json",
+)
+"""The small files of a finished cell that `export` copies: what the tables, plots and
+`--status` read, and the provenance (config, command, wall time, dataset fingerprints)."""
+
+
+def export(plan: Plan, dest: Path) -> list[str]:
+    """Copy the small files of every finished run cell to `dest` (the same tree as the
+    root): a record of the results to commit, and, copied back into a root on a fresh
+    machine, what lets the tables be rebuilt and the runner skip those cells (their datasets
+    are then not regenerated). Dataset cells are not exported (their data is what is big).
+    Returns the cell ids exported."""
+    import shutil
+
+    done = []
+    for cell in plan.cells:
+        if cell.kind != "run" or cell_state(cell) != DONE:
+            continue
+        src, dst = cell.run_dir, Path(dest) / cell.id
+        for pattern in EXPORTED:
+            for path in sorted(src.glob(pattern)):
+                target = dst / path.relative_to(src)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(path, target)
+        done.append(cell.id)
+    return done
 
 
 def run_sequential(
