@@ -12,6 +12,9 @@ would have drawn (bit-identical on the same machine).
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import jax
 import numpy as np
@@ -20,6 +23,9 @@ from pia.pipeline.buffer import SOURCES, buffer_digest, offline_sources, open_of
 from pia.pipeline.config import RunConfig
 from pia.pipeline.rundir import RunDir, config_digest, write_json_atomic
 from pia.progress import Progress
+
+if TYPE_CHECKING:
+    from pia.pipeline.methods import AgentAdapter
 
 OBS_DIM, ACT_DIM = 125, 3
 
@@ -131,49 +137,100 @@ def offline_sampler(datasets, cfg: RunConfig, adapter):
                              track_vocab=track_vocab(cfg), source_vocab=list(SOURCES))  # fmt: skip
 
 
+@dataclass(frozen=True)
+class Pretraining:
+    """What one run's stage B draws on: its agent, B_offline sampler, probe states and the
+    provenance its checkpoints record (`open_pretraining`; pretrain_many holds S of them)."""
+
+    run: RunDir
+    cfg: RunConfig
+    planner: AgentAdapter
+    sampler: Any
+    probes: dict
+    record: dict
+
+    @property
+    def latest(self) -> Path:
+        return self.run.checkpoints / "pretrain-latest"
+
+    @property
+    def final(self) -> Path:
+        return self.run.checkpoints / "pretrained"
+
+    def begin(self, state) -> None:
+        """Record the resolved agent config (preset + flags + derived counts) for readers
+        of the run, and the initial agent's probes when starting at step 0."""
+        write_json_atomic(self.run.stage_root / "agent.json", self.planner.config.to_dict())
+        if int(state.step) == 0:
+            self.run.log({"stage": "pretrain", "step": 0, **self.probe_log(state)})
+
+    def probe_log(self, state) -> dict:
+        from pia.pipeline.probes import probe_log
+
+        return probe_log(state, self.planner.config, self.probes)
+
+    def log(self, step: int, state, info: dict) -> dict:
+        """Write the metric line of `step`; returns what the progress bar shows."""
+        info = {k: float(v) for k, v in info.items()}
+        probe = self.probe_log(state)
+        self.run.log({"stage": "pretrain", "step": step, **namespaced("train", info), **probe})
+        return {k.split("/")[-1]: info[k] for k in ("train/wm_loss", "train/pi_q_mean",
+                "fowm/wm_loss") if k in info}  # fmt: skip
+
+    def save(self, state, rng: np.random.Generator, final: bool = False) -> None:
+        """pretrain-latest (the resume point), or `final`: pretrained, the stage's output."""
+        agent, tcfg = self.planner.module, self.planner.config
+        extra = {"sampler_rng": rng_state(rng), **({"stage": "pretrained"} if final else {})}
+        agent.save(self.final if final else self.latest, state, tcfg, {**extra, **self.record})
+
+
+def open_pretraining(
+    run: RunDir, cfg: RunConfig
+) -> tuple[Pretraining, Any, np.random.Generator] | None:
+    """(stage, agent state, sampler RNG) to continue from, read and checked without writing
+    anything: pretrain-latest if there is one, else `init(PRNGKey(seed))` and
+    `default_rng(seed + 1)`; None when the stage is done (pretrained.json exists)."""
+    from pia.pipeline.methods import agent_adapter
+    from pia.pipeline.probes import build_probes
+
+    planner = agent_adapter(cfg)
+    sampler = offline_sampler(open_offline(run, cfg.seed, offline_sources(cfg)), cfg, planner)
+    if (run.checkpoints / "pretrained.json").exists():
+        return None
+    probes = build_probes(cfg, sampler) if planner.probes else {}
+    stage = Pretraining(run, cfg, planner, sampler, probes, provenance(run, cfg))
+    if stage.latest.with_suffix(".json").exists():
+        state, _, meta = load_agent(stage.latest, run, cfg)
+        rng = rng_from_state(meta.get("sampler_rng"), f"checkpoint {stage.latest}")
+    else:
+        key = jax.random.PRNGKey(cfg.seed)
+        state = planner.module.init(key, planner.config, OBS_DIM, ACT_DIM)
+        rng = np.random.default_rng(cfg.seed + 1)
+    return stage, state, rng
+
+
 def pretrain(run: RunDir, cfg: RunConfig) -> dict:
     """Run N_pre updates on batches from B_offline (Algorithm 1 lines 8-11) with the
     method's agent (pia.pipeline.methods.agent_adapter), on the datasets of its sources."""
-    from pia.pipeline.methods import agent_adapter
-    from pia.pipeline.probes import build_probes, probe_log
+    opened = open_pretraining(run, cfg)
+    if opened is None:
+        from pia.pipeline.methods import agent_adapter
 
-    planner = agent_adapter(cfg)
-    agent, tcfg = planner.module, planner.config
-    sampler = offline_sampler(open_offline(run, cfg.seed, offline_sources(cfg)), cfg, planner)
-    latest = run.checkpoints / "pretrain-latest"
-    final = run.checkpoints / "pretrained"
-    if (final.with_suffix(".json")).exists():
-        return {"resumed": "done", "steps": planner.steps}
-    # the resolved agent config (preset + flags + derived counts), for readers of the run
-    write_json_atomic(run.stage_root / "agent.json", tcfg.to_dict())
-    probes = build_probes(cfg, sampler) if planner.probes else {}
-    record = provenance(run, cfg)
-    if latest.with_suffix(".json").exists():
-        state, _, meta = load_agent(latest, run, cfg)
-        rng = rng_from_state(meta.get("sampler_rng"), f"checkpoint {latest}")
-    else:
-        state = agent.init(jax.random.PRNGKey(cfg.seed), tcfg, OBS_DIM, ACT_DIM)
-        rng = np.random.default_rng(cfg.seed + 1)
-    start = int(state.step)
-    p, n_pre = cfg.pretrain, planner.steps
-    if start == 0:
-        run.log({"stage": "pretrain", "step": 0, **probe_log(state, tcfg, probes)})
+        return {"resumed": "done", "steps": agent_adapter(cfg).steps}
+    stage, state, rng = opened
+    stage.begin(state)
+    agent, tcfg = stage.planner.module, stage.planner.config
+    start, p, n_pre = int(state.step), cfg.pretrain, stage.planner.steps
     t0 = time.perf_counter()
     with Progress(n_pre, f"pretrain {cfg.method}", initial=start) as bar:
         for step in range(start + 1, n_pre + 1):
-            batch = sampler.sample(rng, tcfg.batch_size)
+            batch = stage.sampler.sample(rng, tcfg.batch_size)
             state, info = agent.update(state, tcfg, batch)
             if step % p.log_every == 0 or step == n_pre:
-                info = {k: float(v) for k, v in info.items()}
-                probe = probe_log(state, tcfg, probes)
-                run.log({"stage": "pretrain", "step": step, **namespaced("train", info), **probe})
-                shown = {k.split("/")[-1]: info[k] for k in ("train/wm_loss", "train/pi_q_mean",
-                         "fowm/wm_loss") if k in info}  # fmt: skip
-                bar.update(step - bar.count, **shown)
+                bar.update(step - bar.count, **stage.log(step, state, info))
             if step % p.checkpoint_every == 0 or step == n_pre:
-                agent.save(latest, state, tcfg, {"sampler_rng": rng_state(rng), **record})
-    extra = {"sampler_rng": rng_state(rng), "stage": "pretrained", **record}
-    agent.save(final, state, tcfg, extra)
+                stage.save(state, rng)
+    stage.save(state, rng, final=True)
     return {"steps": n_pre, "wall_s": time.perf_counter() - t0}
 
 
