@@ -66,3 +66,24 @@ def test_golden_acceleration_run_is_the_shift_rule_through_every_gear():
     # and every recorded gear is what shift() gives from the previous gear and the state
     rpm = ode.engine_rpm(states[1:-1, 0, 3], gears[:-1])
     np.testing.assert_array_equal(gearbox.shift(gears[:-1], rpm, controls[1:, 0, 1]), gears[1:])
+
+
+def test_start_gear_is_one_rule_for_env_target_and_scenarios():
+    """The lowest gear below 6500 rpm, strictly (a car exactly at 6500 rpm in 1st starts in
+    2nd), the top gear above; the env core, the target simulator's initial_state and the
+    golden scenarios all start cars by this one function (they had three copies, one with
+    <= instead of <)."""
+    from pia.dynamics.target import IDX, TargetDynamics
+    from pia.dynamics.target_scenarios import start_gear as scenario_gear
+
+    ratios = np.asarray(F3.gear_ratios) * F3.final_drive
+    at_6500 = 6500.0 / ratios[0] * F3.wheel_radius_m / (60.0 / (2.0 * np.pi))  # m/s
+    speeds = np.array([0.0, 5.0, at_6500 * (1 - 1e-9), at_6500, 40.0, 80.0, 200.0])
+    gears = gearbox.start_gear(F3, speeds)
+    assert gears[0] == gears[1] == gears[2] == 1 and gears[3] == 2 and gears[-1] == 6
+    assert np.all(np.diff(gears) >= 0)
+    assert scenario_gear is gearbox.start_gear
+    target = TargetDynamics()
+    z = np.zeros_like(speeds)
+    state = target.initial_state(z, z, z, speeds)
+    np.testing.assert_array_equal(state[:, IDX["gear_engaged"]], gears)

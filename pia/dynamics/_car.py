@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pia.dynamics.protocol import CONTROL_DT_S, CONTROL_FIELDS
+from pia.dynamics.protocol import CONTROL_DT_S, CONTROL_FIELDS, GRIP_RANGE, RPM_PER_RADPS
 from pia.params import CarParams, Pacejka
 
 STATE_FIELDS = ("X_m", "Y_m", "psi_rad", "vx_mps", "vy_mps", "r_radps")
@@ -23,12 +23,6 @@ SUBSTEPS = 2
 
 SUBSTEP_DT_S = CONTROL_DT_S / SUBSTEPS
 """RK4 substep, s (20 ms)."""
-
-RPM_PER_RADPS = 60.0 / (2.0 * np.pi)
-"""C.5: converts rad/s to rpm."""
-
-GRIP_RANGE = (0.0, 2.0)
-"""Accepted grip multipliers (exclusive low, inclusive high); surfaces use 0.86..1.00."""
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,10 @@ UPSHIFT_RPM = 7000.0
 DOWNSHIFT_RPM = 4500.0
 """Downshift at or below this engine speed, rpm (hysteresis against UPSHIFT_RPM)."""
 
+START_GEAR_RPM = 6500.0
+"""A car placed at a speed starts in the lowest gear whose engine speed is below this, rpm
+(between the downshift and upshift points, so the box does not shift at once)."""
+
 UPSHIFT_MIN_THROTTLE = 0.05
 """With a throttle given, no upshift below this pedal (no upshift while lifting/braking)."""
 
@@ -64,3 +68,16 @@ def shift(
         up = up & (throttle >= UPSHIFT_MIN_THROTTLE)
     down = rpm <= downshift_rpm
     return np.clip(g + up.astype(np.int64) - down.astype(np.int64), 1, NUM_GEARS)
+
+
+def start_gear(params, speed_mps) -> np.ndarray:
+    """(N,) int: the lowest gear whose C.5 engine speed at |speed_mps| (N,) is below
+    START_GEAR_RPM (the top gear if none is): where the env, the target simulator's
+    `initial_state` and the golden scenarios start a car."""
+    from pia.dynamics.protocol import RPM_PER_RADPS
+
+    ratios = np.asarray(params.gear_ratios) * params.final_drive  # (6,)
+    v = np.abs(np.asarray(speed_mps, dtype=np.float64))
+    rpm = v[:, None] * ratios[None] / params.wheel_radius_m * RPM_PER_RADPS  # (N, 6)
+    ok = rpm < START_GEAR_RPM
+    return np.where(ok.any(axis=1), np.argmax(ok, axis=1) + 1, len(ratios)).astype(np.int64)

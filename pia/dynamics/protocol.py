@@ -19,6 +19,13 @@ brake in [0, 1], gear in {1..6}. One control is held for one 25 Hz period (40 ms
 CONTROL_DT_S = 0.04
 """Control period, s: 25 Hz, as ACGym and Appendix C."""
 
+RPM_PER_RADPS = 60.0 / (2.0 * np.pi)
+"""C.5: converts rad/s to rpm (every dynamics' engine speed)."""
+
+GRIP_RANGE = (0.0, 2.0)
+"""Grip multipliers every dynamics accepts (exclusive low, inclusive high); the surfaces use
+0.86..1.00, the ODE grip family 0.5..1.2 at most."""
+
 
 @dataclass(frozen=True)
 class Telemetry:

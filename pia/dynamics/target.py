@@ -21,7 +21,8 @@ import functools
 
 import numpy as np
 
-from pia.dynamics.protocol import CONTROL_FIELDS, Telemetry
+from pia.dynamics.gearbox import start_gear
+from pia.dynamics.protocol import CONTROL_FIELDS, GRIP_RANGE, Telemetry
 from pia.dynamics.target_model import (
     IDX,
     OBS_FIELDS,
@@ -37,14 +38,7 @@ from pia.dynamics.target_model import (
     unpack,
 )
 from pia.dynamics.target_params import TARGET, TargetParams
-from pia.dynamics.target_powertrain import RPM_PER_RADPS
 from pia.params import F3, CarParams
-
-GRIP_RANGE = (0.0, 2.0)
-"""Accepted grip multipliers (exclusive low, inclusive high), as the ODE."""
-
-START_GEAR_RPM = 6500.0
-"""initial_state engages the lowest gear whose engine speed is below this (as the env)."""
 
 BACKENDS = ("numpy", "jax")
 
@@ -114,7 +108,7 @@ class TargetDynamics:
         self, x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray, speed_mps: np.ndarray
     ) -> np.ndarray:
         """(N, STATE_DIM) cars at the given poses rolling straight at `speed_mps`: wheels at
-        free-rolling speed, no slip, lowest gear below START_GEAR_RPM engaged, at rest
+        free-rolling speed, no slip, lowest gear below gearbox.START_GEAR_RPM engaged, at rest
         suspension (no load transfer), steering centred."""
         cols = np.broadcast_arrays(
             *(
@@ -129,10 +123,7 @@ class TargetDynamics:
         x, y, yaw, v = cols
         n = x.shape[0]
         k = self._k
-        ratios = np.asarray(self.params.gear_ratios) * self.params.final_drive  # (6,)
-        rpm = np.abs(v)[:, None] * ratios / self.params.wheel_radius_m * RPM_PER_RADPS  # (N, 6)
-        ok = rpm < START_GEAR_RPM
-        gear = np.where(ok.any(axis=1), np.argmax(ok, axis=1) + 1, len(ratios)).astype(float)
+        gear = start_gear(self.params, v).astype(float)
         zeros = np.zeros(n)
         s = CarState(
             x_m=x, y_m=y, yaw_rad=yaw, vx_mps=v, vy_mps=zeros, r_radps=zeros,

@@ -16,10 +16,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pia.dynamics.protocol import CONTROL_DT_S
+from pia.dynamics.protocol import CONTROL_DT_S, RPM_PER_RADPS
 from pia.dynamics.target_params import TargetParams
 from pia.dynamics.target_powertrain import (
-    RPM_PER_RADPS,
     Drivetrain,
     engine_torque,
     gearbox_update,

@@ -8,9 +8,6 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-RPM_PER_RADPS = 60.0 / (2.0 * 3.141592653589793)
-"""rad/s -> rpm (Appendix C.5)."""
-
 IDLE_BLEND_RPM = 300.0
 """Engine braking fades in over this band above idle, rpm (the idle controller holds the
 engine at rpm_min with the throttle closed, so there is no drag at or below idle)."""

@@ -13,11 +13,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pia.dynamics.gearbox import shift
+from pia.dynamics.gearbox import shift, start_gear
 from pia.dynamics.protocol import CONTROL_DT_S, Dynamics, Telemetry
-
-START_GEAR_RPM = 6500.0
-"""Scenarios start in the lowest gear below this engine speed (as the environment)."""
 
 Controller = Callable[[int, Telemetry], np.ndarray]
 """(step index, telemetry) -> (N, 3) [delta_cmd_rad, throttle, brake]; the gear is automatic."""
@@ -37,14 +34,6 @@ class Run(NamedTuple):
     @property
     def time_s(self) -> np.ndarray:
         return np.arange(self.states.shape[0]) * CONTROL_DT_S
-
-
-def start_gear(params, speed_mps: np.ndarray) -> np.ndarray:
-    """Lowest gear whose C.5 engine speed at `speed_mps` is below START_GEAR_RPM, (N,) int."""
-    ratios = np.asarray(params.gear_ratios) * params.final_drive  # (6,)
-    rpm = np.abs(speed_mps)[:, None] * ratios / params.wheel_radius_m * 60.0 / (2.0 * np.pi)
-    ok = rpm < START_GEAR_RPM
-    return np.where(ok.any(axis=1), np.argmax(ok, axis=1) + 1, len(ratios)).astype(np.int64)
 
 
 def run(

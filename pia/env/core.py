@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import gymnasium
 import numpy as np
 
-from pia.dynamics.gearbox import shift
+from pia.dynamics.gearbox import shift, start_gear
 from pia.dynamics.protocol import CONTROL_DT_S, Dynamics, Telemetry
 from pia.env import actions as act
 from pia.env import laps
@@ -250,12 +250,8 @@ class RacingCore:
         return xy, yaw, speed, on_line
 
     def start_gear(self, speed_mps: np.ndarray) -> np.ndarray:
-        """Lowest gear whose engine speed at `speed_mps` is below 6500 rpm (C.5 rpm formula)."""
-        p = self.params
-        ratios = np.asarray(p.gear_ratios) * p.final_drive  # (6,)
-        rpm = speed_mps[:, None] * ratios[None] / p.wheel_radius_m * 60.0 / (2 * np.pi)
-        ok = rpm <= 6500.0
-        return np.where(ok.any(axis=1), ok.argmax(axis=1) + 1, len(ratios)).astype(float)
+        """The gear a car starts in at `speed_mps` (gearbox.start_gear), as a float column."""
+        return start_gear(self.params, speed_mps).astype(float)
 
     def reset(self, idx: np.ndarray | None = None) -> np.ndarray:
         """Reset cars `idx` (default all) to a start state; returns observations (N, 125)."""
