@@ -56,11 +56,11 @@ def bench_updates(cfg: SACConfig, repeats: int, total: int = 256) -> dict[str, f
             one = {n: v[0] for n, v in stack.items()}
 
             def step(s, one=one):
-                return agent.update(s, one, cfg)[0]
+                return agent.update(s, cfg, one)[0]
         else:
 
             def step(s, stack=stack):
-                return agent.update_many(s, stack, cfg)[0]
+                return agent.update_many(s, cfg, stack)[0]
 
         jax.block_until_ready(step(state))  # compile
 

@@ -36,7 +36,7 @@ def _leaves_equal(a, b) -> bool:
 def test_one_update_lowers_the_critic_loss_on_its_batch():
     state = agent.init(jax.random.PRNGKey(0), CFG, OBS, ACT)
     batch = _batch()
-    new, metrics = agent.update(state, batch, CFG)
+    new, metrics = agent.update(state, CFG, batch)
     # Rebuild the step-3 target exactly as the update did (same key split, updated policy
     # and alpha, the pre-update target networks).
     _, _, k_next = jax.random.split(state.key, 3)
@@ -52,7 +52,7 @@ def test_one_update_lowers_the_critic_loss_on_its_batch():
 def test_target_networks_start_equal_and_move_by_tau():
     state = agent.init(jax.random.PRNGKey(1), CFG, OBS, ACT)
     assert _leaves_equal(state.q_params, state.target_q_params)
-    new, _ = agent.update(state, _batch(), CFG)
+    new, _ = agent.update(state, CFG, _batch())
     for q, t_old, t_new in zip(
         *(
             jax.tree_util.tree_leaves(x)
@@ -68,7 +68,7 @@ def test_temperature_falls_when_entropy_exceeds_target():
     # Fresh policies have entropy far above -|A| for a tanh-Gaussian with sigma ~ 1, so the
     # first steps must lower alpha (grad of -log_alpha (H_target - H) is H - H_target > 0).
     state = agent.init(jax.random.PRNGKey(2), CFG, OBS, ACT)
-    new, metrics = agent.update(state, _batch(), CFG)
+    new, metrics = agent.update(state, CFG, _batch())
     assert float(metrics["train/entropy"]) > -ACT
     assert float(new.log_alpha) < float(state.log_alpha)
 
@@ -78,8 +78,8 @@ def test_update_many_equals_sequential_updates():
     stack = _batch(seed=4, k=4)
     seq = state
     for i in range(4):
-        seq, _ = agent.update(seq, {k: v[i] for k, v in stack.items()}, CFG)
-    scanned, _ = agent.update_many(state, stack, CFG)
+        seq, _ = agent.update(seq, CFG, {k: v[i] for k, v in stack.items()})
+    scanned, _ = agent.update_many(state, CFG, stack)
     assert int(scanned.update_step) == 4
     for x, y in zip(
         jax.tree_util.tree_leaves(seq), jax.tree_util.tree_leaves(scanned), strict=True
@@ -93,7 +93,7 @@ def test_same_seed_same_result_other_seed_differs():
     for seed in (7, 7, 8):
         state = agent.init(jax.random.PRNGKey(seed), CFG, OBS, ACT)
         for i in range(3):
-            state, _ = agent.update(state, _batch(i), CFG)
+            state, _ = agent.update(state, CFG, _batch(i))
         runs.append(state)
     assert _leaves_equal(runs[0], runs[1])
     assert not _leaves_equal(runs[0].policy_params, runs[2].policy_params)
@@ -102,14 +102,14 @@ def test_same_seed_same_result_other_seed_differs():
 def test_checkpoint_round_trip_continues_bit_identically(tmp_path):
     state = agent.init(jax.random.PRNGKey(5), CFG, OBS, ACT)
     for i in range(2):
-        state, _ = agent.update(state, _batch(i), CFG)
+        state, _ = agent.update(state, CFG, _batch(i))
     checkpoint.save(tmp_path / "sac", state, {"sac_config": CFG.to_dict()})
     loaded = checkpoint.load(tmp_path / "sac", agent.init(jax.random.PRNGKey(0), CFG, OBS, ACT))
     assert SACConfig.from_dict(checkpoint.load_meta(tmp_path / "sac")["sac_config"]) == CFG
     a, b = state, agent.SACState(*loaded)
     for i in range(2, 4):
-        a, _ = agent.update(a, _batch(i), CFG)
-        b, _ = agent.update(b, _batch(i), CFG)
+        a, _ = agent.update(a, CFG, _batch(i))
+        b, _ = agent.update(b, CFG, _batch(i))
     assert _leaves_equal(a, b)
     obs = jnp.asarray(_batch(9)["obs"])
     np.testing.assert_array_equal(

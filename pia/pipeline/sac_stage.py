@@ -74,7 +74,7 @@ class OnlineSAC:
         metrics = None
         while self.update_debt >= 1:
             batch = {k: v[0] for k, v in self.replay.sample(self.rng, self.scfg.batch_size).items()}
-            self.state, metrics = agent.update(self.state, batch, self.scfg)
+            self.state, metrics = agent.update(self.state, self.scfg, batch)
             self.update_debt -= 1
         return metrics
 

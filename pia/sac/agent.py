@@ -114,7 +114,7 @@ def q_loss(q_params, obs, action, target):
     return jnp.sum(jnp.mean((q - target[None]) ** 2, axis=1)), q
 
 
-def _update(state: SACState, batch: dict, cfg: SACConfig) -> tuple[SACState, dict]:
+def _update(state: SACState, cfg: SACConfig, batch: dict) -> tuple[SACState, dict]:
     opt_pi, opt_q, opt_alpha = _optimisers(cfg)
     act_dim = batch["action"].shape[-1]
     target_entropy = -float(act_dim)  # -|A| (Haarnoja et al. 2018b)
@@ -167,18 +167,18 @@ def _update(state: SACState, batch: dict, cfg: SACConfig) -> tuple[SACState, dic
 
 
 @partial(jax.jit, static_argnames=("cfg",))
-def update(state: SACState, batch: dict, cfg: SACConfig) -> tuple[SACState, dict]:
+def update(state: SACState, cfg: SACConfig, batch: dict) -> tuple[SACState, dict]:
     """One gradient step on a batch of `BATCH_KEYS` arrays (leading axis B)."""
-    return _update(state, batch, cfg)
+    return _update(state, cfg, batch)
 
 
 @partial(jax.jit, static_argnames=("cfg",))
-def update_many(state: SACState, batches: dict, cfg: SACConfig) -> tuple[SACState, dict]:
+def update_many(state: SACState, cfg: SACConfig, batches: dict) -> tuple[SACState, dict]:
     """K gradient steps in one call, `lax.scan` over batches stacked as (K, B, ...).
 
     Equal to K calls of `update` in order; metrics are averaged over the K steps.
     """
-    state, metrics = jax.lax.scan(lambda s, b: _update(s, b, cfg), state, batches)
+    state, metrics = jax.lax.scan(lambda s, b: _update(s, cfg, b), state, batches)
     return state, jax.tree_util.tree_map(jnp.mean, metrics)
 
 

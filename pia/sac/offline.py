@@ -50,7 +50,7 @@ def pretrain_offline(
             agent.validate_batch(batches[0], obs_dim, act_dim)
             checked = True
         stack = {n: np.stack([b[n] for b in batches]) for n in agent.BATCH_KEYS}  # (K, B, ...)
-        state, metrics = agent.update_many(state, stack, cfg)
+        state, metrics = agent.update_many(state, cfg, stack)
         done += k
         if log is not None and done >= next_log:
             log(

@@ -175,9 +175,9 @@ class Trainer:
             batches = self.replay.sample(self.rng, self.cfg.batch_size, k)
             if k == 1:
                 batch = {name: v[0] for name, v in batches.items()}
-                self.state, metrics = agent.update(self.state, batch, self.cfg)
+                self.state, metrics = agent.update(self.state, self.cfg, batch)
             else:
-                self.state, metrics = agent.update_many(self.state, batches, self.cfg)
+                self.state, metrics = agent.update_many(self.state, self.cfg, batches)
             self.update_debt -= k
         return metrics
 
