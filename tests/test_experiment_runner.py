@@ -170,6 +170,29 @@ def test_export_restores_finished_cells_without_regenerating_their_datasets(tmp_
     assert fresh.run_cells(seed0.row, seed0.task)[0].episodes() == [{}]
 
 
+def test_a_cell_finished_by_another_process_meanwhile_is_not_run_again(tmp_path, fake, monkeypatch):
+    """A runner's list of cells is made at its start; a cell another runner finishes later
+    is skipped, so its cell.json (wall time, attempts) stays the record of the real run."""
+    plan = make_plan(EXPERIMENTS["tiny"], tmp_path)
+    last = plan.cells[-1]
+    record = {"id": last.id, "wall_s": 1234.0}
+
+    def other_process_finishes_last(argv):
+        if not (last.run_dir / "cell.json").exists():  # meanwhile, elsewhere
+            out = last.run_dir / "report" / "appendix_e.csv"
+            out.parent.mkdir(parents=True)
+            out.write_text("{}")
+            (last.run_dir / "cell.json").write_text(json.dumps(record))
+        return fake(argv)
+
+    monkeypatch.setattr(pia.commands, "main", other_process_finishes_last)
+    logs = []
+    run_sequential(plan, log=logs.append)
+    assert str(last.run_dir) not in fake.calls
+    assert json.loads((last.run_dir / "cell.json").read_text()) == record
+    assert any("done by another process meanwhile" in x for x in logs)
+
+
 def test_tasks_filter_and_unknown_task(tmp_path):
     plan = make_plan(EXPERIMENTS["rq1"], tmp_path, methods=("sac",), seeds=1, tasks=("oval",))
     assert {c.task for c in plan.cells if c.kind == "run"} == {"oval"}

@@ -284,6 +284,9 @@ def run_sequential(
             log(f"[{k}/{len(todo)}] {cell.id}: left for later, waits on {waiting[cell.id]} "
                 "(running in another process)")  # fmt: skip
             continue
+        if cell_state(cell) == DONE:  # finished by another process since this run began
+            log(f"[{k}/{len(todo)}] {cell.id}: done by another process meanwhile")
+            continue
         if busy_here(cell):  # taken by another process since this run began
             log(f"[{k}/{len(todo)}] {cell.id}: running in another process on this host; left to it")
             continue
