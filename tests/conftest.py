@@ -47,3 +47,23 @@ def real_tracks_dir() -> Path:
     if path is None:
         pytest.skip("TUMFTM track database not found (set PIA_TRACKS_DIR)")
     return path
+
+
+@pytest.fixture
+def interrupt(monkeypatch):
+    """interrupt(module, name, at): module.name raises KeyboardInterrupt on its `at`-th
+    call (a crash mid-stage, for the resume tests); returns the function that restores it."""
+
+    def make(module, name: str, at: int):
+        real, calls = getattr(module, name), {"n": 0}
+
+        def wrapped(*a, **k):
+            calls["n"] += 1
+            if calls["n"] == at:
+                raise KeyboardInterrupt
+            return real(*a, **k)
+
+        monkeypatch.setattr(module, name, wrapped)
+        return lambda: monkeypatch.setattr(module, name, real)
+
+    return make

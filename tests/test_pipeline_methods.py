@@ -34,20 +34,6 @@ def _lines(run_dir, stage, method):
     return [r for r in rows if r.get("stage") == stage and r.get("method") == method]
 
 
-def _interrupt(monkeypatch, module, name, at: int):
-    """Make module.name raise KeyboardInterrupt on its `at`-th call."""
-    real, calls = getattr(module, name), {"n": 0}
-
-    def wrapped(*a, **k):
-        calls["n"] += 1
-        if calls["n"] == at:
-            raise KeyboardInterrupt
-        return real(*a, **k)
-
-    monkeypatch.setattr(module, name, wrapped)
-    return lambda: monkeypatch.setattr(module, name, real)
-
-
 def _smoke():
     from pia.commands.pipeline import builtin_presets
 
@@ -128,8 +114,9 @@ def test_offline_methods_row_shows_what_table_7_shows():
 
 
 @pytest.mark.slow  # a FOWM smoke run with interrupts (~30 s); CI time
-def test_fowm_pretrains_on_target_data_and_finetunes_like_stage_c(smoke_buffer, tmp_path,
-                                                                  monkeypatch):  # fmt: skip
+def test_fowm_pretrains_on_target_data_and_finetunes_like_stage_c(
+    smoke_buffer, tmp_path, monkeypatch, interrupt
+):
     from pia.fowm import agent
     from pia.pipeline import pretrain as pretrain_mod
     from pia.store import Dataset
@@ -143,14 +130,14 @@ def test_fowm_pretrains_on_target_data_and_finetunes_like_stage_c(smoke_buffer, 
     monkeypatch.setattr(pretrain_mod, "offline_sampler", spy)
     run_dir = _copy(smoke_buffer, tmp_path)
     args = ["--preset", "smoke", "--run-dir", str(run_dir), "--method", "fowm"]
-    restore = _interrupt(monkeypatch, agent, "update", 25)  # after the checkpoint at 20
+    restore = interrupt(agent, "update", 25)  # after the checkpoint at 20
     with pytest.raises(KeyboardInterrupt):
         cli.main(["pretrain", *args])
     restore()
     assert cli.main(["pretrain", *args]) == 0
     assert [m["step"] for m in _lines(run_dir, "pretrain", "fowm")] == [0, 10, 20, 30, 40]
     assert seen == [("fowm", ["target"])] * 2
-    restore = _interrupt(monkeypatch, finetune_mod, "run_episode", 2)
+    restore = interrupt(finetune_mod, "run_episode", 2)
     with pytest.raises(KeyboardInterrupt):
         cli.main(["finetune", *args])
     restore()
@@ -185,16 +172,16 @@ def test_each_method_opens_the_datasets_of_its_sources(smoke_buffer):
 
 @pytest.mark.slow  # interrupt/resume; the report test runs the method end to end
 def test_iql_pretrains_offline_and_evaluates_without_finetuning(smoke_buffer, tmp_path,
-                                                                monkeypatch):  # fmt: skip
+                                                                interrupt):  # fmt: skip
     from pia.iql import agent
 
     run_dir = _copy(smoke_buffer, tmp_path)
     args = ["--preset", "smoke", "--run-dir", str(run_dir), "--method", "iql"]
-    restore = _interrupt(monkeypatch, agent, "update", 65)  # after the checkpoint at 60
+    restore = interrupt(agent, "update", 65)  # after the checkpoint at 60
     with pytest.raises(KeyboardInterrupt):
         cli.main(["pretrain", *args])
     restore()
-    restore = _interrupt(monkeypatch, iql_stage, "policy_episode", 2)
+    restore = interrupt(iql_stage, "policy_episode", 2)
     with pytest.raises(KeyboardInterrupt):
         cli.main(["run", *args])
     restore()
@@ -233,7 +220,7 @@ def _sac_state(run_dir):
 
 
 @pytest.mark.slow  # interrupt/resume; the report test runs the method end to end
-def test_sac_scratch_trains_online_and_resumes_exactly(tmp_path, monkeypatch):
+def test_sac_scratch_trains_online_and_resumes_exactly(tmp_path, interrupt):
     """No buffer, no pretraining; an interruption inside episode 2 resumes to the state an
     uninterrupted run reaches (same updates, replay and RNG)."""
     from pia.sac import agent
@@ -242,7 +229,7 @@ def test_sac_scratch_trains_online_and_resumes_exactly(tmp_path, monkeypatch):
     base = ["--preset", "smoke", "--method", "sac"]
     assert cli.main(["run", *base, "--run-dir", str(straight)]) == 0
     assert not (straight / "buffer.json").exists() and not (straight / "datasets").exists()
-    restore = _interrupt(monkeypatch, agent, "update", 100)  # episode 2 (updates from step 50)
+    restore = interrupt(agent, "update", 100)  # episode 2 (updates from step 50)
     with pytest.raises(KeyboardInterrupt):
         cli.main(["run", *base, "--run-dir", str(resumed)])
     restore()

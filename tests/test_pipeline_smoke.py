@@ -27,7 +27,7 @@ def test_pretrain_without_buffer_says_what_to_run(tmp_path, capsys):
     assert "build-buffer" in capsys.readouterr().err
 
 
-def test_smoke_pipeline_end_to_end_and_resume(tmp_path, monkeypatch):
+def test_smoke_pipeline_end_to_end_and_resume(tmp_path, interrupt):
     from pia.tdmpc2 import agent
 
     run_dir = tmp_path / "run"
@@ -35,36 +35,20 @@ def test_smoke_pipeline_end_to_end_and_resume(tmp_path, monkeypatch):
     assert cli.main(["build-buffer", *args]) == 0
 
     # Interrupt pretraining after its first checkpoint (step 20 of 40) ...
-    real_update, calls = agent.update, {"n": 0}
-
-    def interrupted_update(*a, **k):
-        calls["n"] += 1
-        if calls["n"] == 25:
-            raise KeyboardInterrupt
-        return real_update(*a, **k)
-
-    monkeypatch.setattr(agent, "update", interrupted_update)
+    restore = interrupt(agent, "update", 25)
     with pytest.raises(KeyboardInterrupt):
         cli.main(["pretrain", *args])
-    monkeypatch.setattr(agent, "update", real_update)
+    restore()
 
     # ... and finetuning during its second episode.
-    real_episode, episodes = finetune_mod.run_episode, {"n": 0}
-
-    def interrupted_episode(*a, **k):
-        episodes["n"] += 1
-        if episodes["n"] == 2:
-            raise KeyboardInterrupt
-        return real_episode(*a, **k)
-
     assert cli.main(["pretrain", *args]) == 0
     steps = [m["step"] for m in _lines(run_dir, "pretrain")]
     # step 0: the probes of the initial agent; resumed at 20: nothing redone, nothing skipped
     assert steps == [0, 10, 20, 30, 40], steps
-    monkeypatch.setattr(finetune_mod, "run_episode", interrupted_episode)
+    restore = interrupt(finetune_mod, "run_episode", 2)  # during its second episode
     with pytest.raises(KeyboardInterrupt):
         cli.main(["finetune", *args])
-    monkeypatch.setattr(finetune_mod, "run_episode", real_episode)
+    restore()
     first = (run_dir / "episodes" / "finetune-0000.json").read_text()
 
     # `run` resumes: stages A and B are complete, C continues at episode 1, then the report.

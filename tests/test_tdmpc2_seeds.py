@@ -138,7 +138,7 @@ def _pretrain_lines(run_dir) -> list[dict]:
 
 
 def test_pretrain_seeds_equals_single_seed_pretraining_and_resumes(
-    buffers, tmp_path, monkeypatch, capsys
+    buffers, tmp_path, interrupt, capsys
 ):
     from pia.checkpoint import load_meta
 
@@ -150,18 +150,10 @@ def test_pretrain_seeds_equals_single_seed_pretraining_and_resumes(
     seeds_args = ["pretrain-seeds", "--preset", "smoke", "--seeds", *map(str, range(S)),
                   "--run-dir", many, *BUDGET]  # fmt: skip
     # interrupted after the checkpoint at step 2 (every seed's), then resumed
-    real, calls = seeds.update_many, {"n": 0}
-
-    def interrupted(*a, **k):
-        calls["n"] += 1
-        if calls["n"] == 3:
-            raise KeyboardInterrupt
-        return real(*a, **k)
-
-    monkeypatch.setattr(seeds, "update_many", interrupted)
+    restore = interrupt(seeds, "update_many", 3)
     with pytest.raises(KeyboardInterrupt):
         cli.main(seeds_args)
-    monkeypatch.setattr(seeds, "update_many", real)
+    restore()
     capsys.readouterr()
     assert cli.main(seeds_args) == 0
     out = json.loads(capsys.readouterr().out)
@@ -214,7 +206,7 @@ def test_pretrain_seeds_refuses_before_any_work(buffers, tmp_path, capsys):
 
 
 def test_pretrain_many_refuses_other_fields_and_mismatched_resume_steps(
-    buffers, tmp_path, monkeypatch
+    buffers, tmp_path, interrupt
 ):
     from pia.pipeline.flags import apply
     from pia.pipeline.pretrain_many import check_seeds, pretrain_many
@@ -231,19 +223,11 @@ def test_pretrain_many_refuses_other_fields_and_mismatched_resume_steps(
         check_seeds(runs, [dataclasses.replace(c, method="iql") for c in cfgs])
     # seed 0 interrupted after its checkpoint at step 2, seed 1 not started
     template = _copies(buffers, tmp_path, "c", n=2)
-    real, calls = agent.update, {"n": 0}
-
-    def interrupted(*a, **k):
-        calls["n"] += 1
-        if calls["n"] == 3:
-            raise KeyboardInterrupt
-        return real(*a, **k)
-
-    monkeypatch.setattr(agent, "update", interrupted)
+    restore = interrupt(agent, "update", 3)
     with pytest.raises(KeyboardInterrupt):
         cli.main(["pretrain", "--preset", "smoke", "--seed", "0", "--run-dir",
                   template.format(seed=0), *BUDGET])  # fmt: skip
-    monkeypatch.setattr(agent, "update", real)
+    restore()
     runs = [RunDir(tmp_path / f"c{s}") for s in range(2)]
     with pytest.raises(ValueError, match=r"c0 at step 2, .*c1 at step 0"):
         pretrain_many(runs, cfgs)
