@@ -20,9 +20,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import shutil
 from pathlib import Path
 
+from pia import checkpoint
 from pia.pipeline.buffer import buffer_digest
 from pia.pipeline.config import RunConfig
 from pia.pipeline.rundir import RunDir, config_digest, write_json_atomic
@@ -73,13 +73,12 @@ def fork(src: Path, dst: Path, changes: list[str]) -> RunConfig:
             link.parent.mkdir(parents=True, exist_ok=True)
             link.symlink_to((src / entry["path"]).resolve(), target_is_directory=True)
     write_json_atomic(dst / "buffer.json", {**buffer, "config_sha256": want})
-    meta = json.loads((src / "checkpoints" / "pretrained.json").read_text())
+    meta = checkpoint.load_meta(src / "checkpoints" / "pretrained")
     meta.update(config_sha256=want, buffer_sha256=buffer_digest(RunDir(dst)), forked_from=str(src))
     for section, name, value in parsed:
         if section == "agent":
             meta["config"][name] = value
-    write_json_atomic(dst / "checkpoints" / "pretrained.json", meta)
-    shutil.copy(src / "checkpoints" / "pretrained.npz", dst / "checkpoints" / "pretrained.npz")
+    checkpoint.copy(src / "checkpoints" / "pretrained", dst / "checkpoints" / "pretrained", meta)
     lines = (src / "metrics.jsonl").read_text().splitlines(keepends=True)
     (dst / "metrics.jsonl").write_text("".join(x for x in lines if '"stage": "finetune"' not in x))
     return cfg

@@ -78,9 +78,23 @@ def save(path: str | Path, tree: Any, meta: dict) -> None:
     if len(arrays) != len(leaves):
         raise ValueError("pytree paths are not unique after flattening")
     _atomic_write(path.with_suffix(".npz"), lambda f: np.savez(f, **arrays))
-    meta = {**meta, "versions": versions(), "num_arrays": len(arrays)}
+    _write_meta(path, {**meta, "versions": versions(), "num_arrays": len(arrays)})
+
+
+def _write_meta(path: Path, meta: dict) -> None:
     blob = json.dumps(meta, indent=2, sort_keys=True, default=str).encode()
     _atomic_write(path.with_suffix(".json"), lambda f: f.write(blob))
+
+
+def copy(src: str | Path, dst: str | Path, meta: dict) -> None:
+    """Checkpoint `src`'s arrays as checkpoint `dst`, with `meta` as its sidecar (the
+    source's, with the fields the copy changes): atomic, arrays first, as `save`."""
+    import shutil
+
+    src, dst = Path(src), Path(dst)
+    with open(src.with_suffix(".npz"), "rb") as arrays:
+        _atomic_write(dst.with_suffix(".npz"), lambda f: shutil.copyfileobj(arrays, f))
+    _write_meta(dst, meta)
 
 
 def load_meta(path: str | Path) -> dict:

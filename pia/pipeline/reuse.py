@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import shutil
-import tempfile
 from pathlib import Path
 
+from pia import checkpoint
 from pia.pipeline.buffer import read_buffer, track_vocab
 from pia.pipeline.config import RunConfig
-from pia.pipeline.rundir import RunDir, _diff, config_digest, write_json_atomic
+from pia.pipeline.rundir import RunDir, _diff, config_digest
 
 NOT_READ_BY_PRETRAINING = ("name", "finetune")
 """RunConfig sections stage B does not read (the finetuning track enters as a slot)."""
@@ -54,14 +53,13 @@ def adopt_pretrained(run: RunDir, cfg: RunConfig, source: Path, log=print) -> bo
         log(f"--reuse-pretrained {src_root}: {why}; pretraining here")
         return False
     src = RunDir(src_root, cfg.method)
-    meta = json.loads((src.checkpoints / "pretrained.json").read_text())
+    meta = checkpoint.load_meta(src.checkpoints / "pretrained")
     meta.update(config_sha256=config_digest(cfg), reused_from=str(src_root.resolve()))
-    run.checkpoints.mkdir(parents=True, exist_ok=True)
-    _copy_atomic(src.checkpoints / "pretrained.npz", final.with_suffix(".npz"))
     if (src.stage_root / "agent.json").exists():
+        run.stage_root.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(src.stage_root / "agent.json", run.stage_root / "agent.json")
     _copy_pretrain_lines(src, run, str(src_root.resolve()))
-    write_json_atomic(final.with_suffix(".json"), meta)  # last: the checkpoint now exists
+    checkpoint.copy(src.checkpoints / "pretrained", final, meta)  # the sidecar last: done
     log(f"pretrained checkpoint of {cfg.method} taken from {src_root} (same pretraining inputs)")
     return True
 
@@ -81,7 +79,7 @@ def _refusal(run: RunDir, cfg: RunConfig, src_root: Path) -> str:
         if not path.with_suffix(".json").exists():
             return f"no finished pretraining of {cfg.method} there (no {path}.json)"
         mine, theirs = pretraining_inputs(run, cfg), pretraining_inputs(src, src_cfg)
-        meta = json.loads(path.with_suffix(".json").read_text())
+        meta = checkpoint.load_meta(path)
         check_provenance(path, meta, src, src_cfg, RESUME_KEYS)
     except (OSError, ValueError, TypeError, KeyError) as err:
         return f"unreadable ({err})"
@@ -90,17 +88,6 @@ def _refusal(run: RunDir, cfg: RunConfig, src_root: Path) -> str:
         shown = "; ".join(diff[:3]) + (f"; ... ({len(diff)} in all)" if len(diff) > 3 else "")
         return f"other pretraining inputs ({shown})"
     return ""
-
-
-def _copy_atomic(src: Path, dst: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=f".{dst.name}.")
-    os.close(fd)
-    try:
-        shutil.copyfile(src, tmp)
-        os.replace(tmp, dst)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _copy_pretrain_lines(src: RunDir, run: RunDir, origin: str) -> None:
