@@ -37,12 +37,8 @@ def cell_dir(plan: Plan, cell: Cell) -> Path:
     return plan.root / cell.id
 
 
-def _run_dir(cell: Cell) -> Path:
-    return Path(cell.argv[cell.argv.index("--run-dir") + 1])
-
-
 def _output(cell: Cell) -> Path:
-    run = _run_dir(cell)
+    run = cell.run_dir
     return run / "buffer.json" if cell.kind == "dataset" else run / "report" / "appendix_e.csv"
 
 
@@ -66,7 +62,7 @@ def _alive(marker: dict) -> bool:
 
 
 def cell_state(cell: Cell) -> str:
-    run = _run_dir(cell)
+    run = cell.run_dir
     if (run / "cell.json").exists() and _output(cell).exists():
         return DONE
     marker = _read(run / "cell-running.json")
@@ -76,7 +72,7 @@ def cell_state(cell: Cell) -> str:
 
 
 def wall_s(cell: Cell) -> float | None:
-    blob = _read(_run_dir(cell) / "cell.json")
+    blob = _read(cell.run_dir / "cell.json")
     return float(blob["wall_s"]) if blob and "wall_s" in blob else None
 
 
@@ -104,7 +100,7 @@ def execute_cell(cell: Cell, attempt: int = 1) -> dict:
     cell-failed.json first, so a crash of the caller loses nothing)."""
     from pia.commands import main
 
-    run = _run_dir(cell)
+    run = cell.run_dir
     run.mkdir(parents=True, exist_ok=True)
     marker = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.time()}
     write_json_atomic(run / "cell-running.json", marker)
@@ -156,7 +152,7 @@ def status(plan: Plan) -> dict:
             if s == RUNNING:
                 out["running"].append(c.id)
             elif s == FAILED:
-                error = (_read(_run_dir(c) / "cell-failed.json") or {}).get("error", "?")
+                error = (_read(c.run_dir / "cell-failed.json") or {}).get("error", "?")
                 out["failed"].append({"id": c.id, "error": error.splitlines()[0]})
     return out
 
@@ -185,7 +181,7 @@ def busy_here(cell: Cell) -> bool:
     """Whether a live process on this host runs the cell now (another `cli.py experiment`):
     executors leave it alone rather than run one run directory twice at once. A marker of
     another host cannot be checked from here; executors take such a cell over."""
-    marker = _read(_run_dir(cell) / "cell-running.json")
+    marker = _read(cell.run_dir / "cell-running.json")
     return marker is not None and marker.get("host") == socket.gethostname() and _alive(marker)
 
 
@@ -194,11 +190,11 @@ def todo_cells(plan: Plan, log: Callable[[str], None]) -> list[Cell]:
     dataset cell) read by a run cell that is not done: a dataset whose every reader has
     finished is not generated again (e.g. after the small files of finished cells were
     restored from an export on a fresh machine)."""
-    unfinished = [c for c in plan.cells if c.kind == "run" and cell_state(c) != DONE]
-    needed = {n for c in unfinished for n in c.needs}
+    states = {c.id: cell_state(c) for c in plan.cells}
+    needed = {n for c in plan.cells if c.kind == "run" and states[c.id] != DONE for n in c.needs}
     out = []
     for cell in plan.cells:
-        if cell_state(cell) == DONE:
+        if states[cell.id] == DONE:
             continue
         if cell.kind == "dataset" and cell.id not in needed:
             continue
@@ -279,8 +275,9 @@ def run_sequential(
             blocked[cell.id] = blocked_by(cell, set(failed))
             log(f"[{k}/{len(todo)}] {cell.id}: skipped, needs failed {blocked[cell.id]}")
             continue
-        if waits_on(cell, plan):
-            waiting[cell.id] = waits_on(cell, plan)
+        busy_inputs = waits_on(cell, plan)
+        if busy_inputs:
+            waiting[cell.id] = busy_inputs
             log(f"[{k}/{len(todo)}] {cell.id}: left for later, waits on {waiting[cell.id]} "
                 "(running in another process)")  # fmt: skip
             continue
