@@ -25,9 +25,8 @@ from pathlib import Path
 from pia import checkpoint
 from pia.pipeline.buffer import buffer_digest
 from pia.pipeline.config import RunConfig
+from pia.pipeline.reuse import NOT_READ_BY_PRETRAINING, read_by_pretraining, with_planning_fields
 from pia.pipeline.rundir import RunDir, config_digest, write_json_atomic
-
-PLANNING_ONLY = ("prior_mean", "max_std")
 
 
 def parse_change(text: str) -> tuple[str, str, object]:
@@ -37,9 +36,10 @@ def parse_change(text: str) -> tuple[str, str, object]:
     section, _, name = path.partition(".")
     if not sep or not name:
         raise ValueError(f"{text!r}: expected section.field=JSON_VALUE")
-    if not (section == "finetune" or (section == "agent" and name in PLANNING_ONLY)):
+    if section not in ("agent", "finetune") or read_by_pretraining(section, name):
+        planning = ", ".join(NOT_READ_BY_PRETRAINING["agent"] or ())
         raise ValueError(f"{text!r}: pretraining reads {path}; only finetune.* and "
-                         f"agent.{{{', '.join(PLANNING_ONLY)}}} may change")  # fmt: skip
+                         f"agent.{{{planning}}} may change")  # fmt: skip
     try:
         value = json.loads(raw)
     except json.JSONDecodeError:
@@ -73,11 +73,8 @@ def fork(src: Path, dst: Path, changes: list[str]) -> RunConfig:
             link.parent.mkdir(parents=True, exist_ok=True)
             link.symlink_to((src / entry["path"]).resolve(), target_is_directory=True)
     write_json_atomic(dst / "buffer.json", {**buffer, "config_sha256": want})
-    meta = checkpoint.load_meta(src / "checkpoints" / "pretrained")
+    meta = with_planning_fields(checkpoint.load_meta(src / "checkpoints" / "pretrained"), cfg)
     meta.update(config_sha256=want, buffer_sha256=buffer_digest(RunDir(dst)), forked_from=str(src))
-    for section, name, value in parsed:
-        if section == "agent":
-            meta["config"][name] = value
     checkpoint.copy(src / "checkpoints" / "pretrained", dst / "checkpoints" / "pretrained", meta)
     lines = (src / "metrics.jsonl").read_text().splitlines(keepends=True)
     (dst / "metrics.jsonl").write_text("".join(x for x in lines if '"stage": "finetune"' not in x))

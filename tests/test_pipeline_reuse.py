@@ -100,3 +100,33 @@ def test_unfinished_or_missing_source_is_refused(data, tmp_path):
     assert cli.main(["build-buffer", *_flags(data, a, "redwood")]) == 0  # no stage B yet
     assert "no finished pretraining" in _refusal_note(data, a, tmp_path / "b", "oval")
     assert "not a directory" in _refusal_note(data, tmp_path / "none", tmp_path / "c", "oval")
+
+
+def test_planning_only_fields_reuse_and_reach_the_checkpoint(data, pretrained_source, tmp_path):
+    """agent.prior_mean / agent.max_std shape MPPI only: the checkpoint is taken, and its
+    agent config (what finetuning plans with) carries this run's values, not the source's."""
+    a, b = pretrained_source, tmp_path / "b"
+    planning = ("--agent.prior_mean", "true", "--agent.max_std", "0.1")
+    assert _pretrain(_flags(data, b, "oval", *planning), "--reuse-pretrained", str(a)) == 0
+    src, own = _arrays(a), _arrays(b)
+    for k in src:
+        np.testing.assert_array_equal(src[k], own[k], err_msg=k)
+    meta = json.loads((b / "checkpoints" / "pretrained.json").read_text())
+    source_meta = json.loads((a / "checkpoints" / "pretrained.json").read_text())
+    assert meta["reused_from"] == str(a.resolve())
+    assert (meta["config"]["prior_mean"], meta["config"]["max_std"]) == (True, 0.1)
+    assert (source_meta["config"]["prior_mean"], source_meta["config"]["max_std"]) == (False, 2.0)
+    rest = {k: v for k, v in meta["config"].items() if k not in ("prior_mean", "max_std")}
+    assert rest == {k: source_meta["config"][k] for k in rest}
+    from pia.pipeline.rundir import RunDir
+
+    agent_json = json.loads((RunDir(b, "pia").stage_root / "agent.json").read_text())
+    assert agent_json == meta["config"]
+
+
+def test_read_by_pretraining_is_one_definition():
+    from pia.pipeline.reuse import read_by_pretraining
+
+    assert not read_by_pretraining("finetune", "episodes")
+    assert not read_by_pretraining("agent", "max_std")
+    assert read_by_pretraining("agent", "discount") and read_by_pretraining("buffer", "size")

@@ -16,21 +16,61 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import shutil
 from pathlib import Path
 
 from pia import checkpoint
 from pia.pipeline.buffer import read_buffer, track_vocab
 from pia.pipeline.config import RunConfig
-from pia.pipeline.rundir import RunDir, _diff, config_digest
+from pia.pipeline.rundir import RunDir, _diff, config_digest, write_json_atomic
 
-NOT_READ_BY_PRETRAINING = ("name", "finetune")
-"""RunConfig sections stage B does not read (the finetuning track enters as a slot)."""
+NOT_READ_BY_PRETRAINING: dict[str, tuple[str, ...] | None] = {
+    "name": None,
+    "finetune": None,
+    "agent": ("prior_mean", "max_std"),
+}
+"""What of a RunConfig stage B does not read: whole sections (None) or the fields named.
+The finetuning track enters as a slot; the agent's planning-only fields shape MPPI's search
+at finetuning, never an update, so the pretrained weights do not depend on them (they do go
+into the checkpoint's agent config, which finetuning plans with: `with_planning_fields`).
+The one definition `--reuse-pretrained` and bench/fork_finetune.py both use."""
+
+
+def read_by_pretraining(section: str, name: str) -> bool:
+    """Whether stage B reads RunConfig field `section.name`."""
+    if section not in NOT_READ_BY_PRETRAINING:
+        return True
+    fields = NOT_READ_BY_PRETRAINING[section]
+    return fields is not None and name not in fields
+
+
+def pretraining_view(cfg: RunConfig) -> dict:
+    """`cfg.to_dict()` without what stage B does not read."""
+    out = {}
+    for section, value in cfg.to_dict().items():
+        if section in NOT_READ_BY_PRETRAINING and NOT_READ_BY_PRETRAINING[section] is None:
+            continue
+        if isinstance(value, dict):
+            value = {k: v for k, v in value.items() if read_by_pretraining(section, k)}
+        out[section] = value
+    return out
+
+
+def with_planning_fields(meta: dict, cfg: RunConfig) -> dict:
+    """Checkpoint metadata `meta` with its agent config's planning-only fields set to this
+    run's (those the method's agent config has: FOWM's has no `prior_mean`)."""
+    from pia.pipeline.pretrain import agent_config
+
+    mine = agent_config(cfg).to_dict()
+    agent = dict(meta["config"])
+    for name in NOT_READ_BY_PRETRAINING["agent"] or ():
+        if name in agent and name in mine:
+            agent[name] = mine[name]
+    return {**meta, "config": agent}
 
 
 def pretraining_inputs(run: RunDir, cfg: RunConfig) -> dict:
     """Everything stage B of `cfg.method` reads, as one comparable JSON object."""
-    blob = {k: v for k, v in cfg.to_dict().items() if k not in NOT_READ_BY_PRETRAINING}
+    blob = pretraining_view(cfg)
     entries = []
     for e in read_buffer(run):
         e = dict(e)
@@ -53,11 +93,11 @@ def adopt_pretrained(run: RunDir, cfg: RunConfig, source: Path, log=print) -> bo
         log(f"--reuse-pretrained {src_root}: {why}; pretraining here")
         return False
     src = RunDir(src_root, cfg.method)
-    meta = checkpoint.load_meta(src.checkpoints / "pretrained")
+    meta = with_planning_fields(checkpoint.load_meta(src.checkpoints / "pretrained"), cfg)
     meta.update(config_sha256=config_digest(cfg), reused_from=str(src_root.resolve()))
     if (src.stage_root / "agent.json").exists():
         run.stage_root.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(src.stage_root / "agent.json", run.stage_root / "agent.json")
+        write_json_atomic(run.stage_root / "agent.json", meta["config"])
     _copy_pretrain_lines(src, run, str(src_root.resolve()))
     checkpoint.copy(src.checkpoints / "pretrained", final, meta)  # the sidecar last: done
     log(f"pretrained checkpoint of {cfg.method} taken from {src_root} (same pretraining inputs)")
