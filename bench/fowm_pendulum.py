@@ -21,10 +21,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from iql_pendulum import DATA, EVAL_SEEDS, make_env, open_dataset  # noqa: E402
+from pendulum_online import EpisodeBuffer  # noqa: E402
 
 from pia.fowm import agent, config  # noqa: E402
 from pia.store import SequenceSampler  # noqa: E402
-from pia.tdmpc2.online import EpisodeBuffer  # noqa: E402
 
 
 def episode(state, cfg, seed: int, explore: bool):

@@ -13,9 +13,9 @@ import time
 
 import gymnasium as gym
 import numpy as np
+from pendulum_online import OnlineConfig, run_episode, run_online
 
 from pia.tdmpc2 import config
-from pia.tdmpc2.online import OnlineConfig, run_episode, run_online
 
 
 def main() -> None:

@@ -11,7 +11,6 @@ import pytest
 from pia.tdmpc2 import agent, planner
 from pia.tdmpc2 import world_model as wm
 from pia.tdmpc2.config import preset
-from pia.tdmpc2.online import EpisodeBuffer
 
 # The golden config and shapes (reference/golden_tdmpc2.py), so `plan` compiles once per session.
 CFG = preset("tiny", num_tracks=3)
@@ -30,11 +29,38 @@ def _equal(a, b) -> bool:
     )
 
 
+class Episodes:
+    """Whole episodes in memory and uniform (H+1)-step windows that never cross an episode
+    end, in the store's SequenceSampler batch layout (reference/interfaces.md)."""
+
+    def __init__(self, horizon: int):
+        self.horizon, self.episodes = horizon, []
+
+    def add(self, obs, action, reward, terminated: bool, track_id: int) -> None:
+        term = np.zeros(len(reward), np.float32)
+        term[-1] = float(terminated)
+        obs, action, reward = (np.asarray(x, np.float32) for x in (obs, action, reward))
+        self.episodes.append(dict(obs=obs, action=action, reward=reward, terminated=term,
+                                  track_id=track_id))  # fmt: skip
+
+    def sample(self, rng: np.random.Generator, n: int) -> dict[str, np.ndarray]:
+        H = self.horizon
+        starts = np.array([len(e["reward"]) - H + 1 for e in self.episodes])
+        ep = rng.choice(len(starts), size=n, p=starts / starts.sum())
+        t0 = (rng.random(n) * starts[ep]).astype(np.int64)
+        rows = [(self.episodes[i], t) for i, t in zip(ep, t0, strict=True)]
+        out = {k: np.stack([e[k][t : t + H + (k == "obs")] for e, t in rows])
+               for k in ("obs", "action", "reward", "terminated")}  # fmt: skip
+        out["track_id"] = np.array([e["track_id"] for e, _ in rows], np.int32)
+        out["source_id"] = np.zeros(n, np.int32)
+        return out
+
+
 @pytest.fixture(scope="module")
 def buffer():
     """Episodes from a made-up linear system, so the world model has something to fit."""
     rng = np.random.default_rng(0)
-    buf = EpisodeBuffer(CFG.horizon)
+    buf = Episodes(CFG.horizon)
     for ep in range(4):
         T = 20 + 5 * ep
         act = rng.uniform(-1, 1, (T, ACT_DIM))
@@ -42,7 +68,7 @@ def buffer():
             np.concatenate([rng.normal(size=(1, OBS_DIM)), np.zeros((T, OBS_DIM))]), axis=0
         )
         obs[1:, :ACT_DIM] += np.cumsum(act, axis=0)
-        buf.add_episode(obs, act, -np.abs(obs[1:, 0]), terminated=ep == 3, track_id=ep % 2)
+        buf.add(obs, act, -np.abs(obs[1:, 0]), terminated=ep == 3, track_id=ep % 2)
     return buf
 
 

@@ -1,9 +1,11 @@
-"""Train-after-collect online loop for a gymnasium env with a Box action space (Section 3.4).
+"""Evidence tool: a train-after-collect online loop for a gymnasium env with a Box action
+space (Section 3.4), for the Pendulum checks (bench/tdmpc2_pendulum.py, bench/fowm_pendulum.py).
 
 No update runs while an episode is being collected: after each episode the agent makes
 utd * len(episode) updates (and seed_steps updates at once when the random seeding phase ends,
 as [T]). Training sequences are drawn strictly from within one episode. Used for the Pendulum
-evidence (bench/tdmpc2_pendulum.py); the racing pipeline drives `agent.act/update` itself.
+evidence; the package has one online loop, the racing pipeline's (pia/pipeline/finetune.py),
+so this one lives with the scripts that use it (it moved here from pia/tdmpc2/online.py).
 """
 
 from __future__ import annotations
