@@ -61,7 +61,7 @@ sidecar's name and SHA-256. Loading refuses (ValueError naming the file and epis
 NaN/inf, a stuck channel (X, Y, vx or r constant over > 2 s), an episode shorter than a
 window, a shape mismatch, a sidecar whose digest differs from its manifest.
 
-**Model** (`pia/sysid/ode_jax.py`). The Appendix C ODE of pia/dynamics/ode.py transcribed to
+**Model** (`pia/sysid/ode_jax.py`). The Appendix C ODE of pia/dynamics/ode_spec.py transcribed to
 JAX with the same equations, low-speed regularisation and clipping (reference/ode.md,
 decisions 1-11), RK4 with two 20 ms substeps per 25 Hz period, `lax.scan` over periods,
 float64 in a scoped `jax.enable_x64`. tests/test_sysid_ode_jax.py: equal to the NumPy spec

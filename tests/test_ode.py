@@ -1,5 +1,7 @@
 """Unit and equivalence tests of the Appendix C ODEs: API, conventions, input checking,
-batched vs one-by-one, and the vectorised code against a scalar transcription of C.1-C.7."""
+batched vs one-by-one, and both the spec (ode_spec) and the fast layer (ode) against a scalar
+transcription of C.1-C.7. The behavioural tests run on the spec, the fast layer and F.9;
+tests/test_ode_spec.py holds the fast layer equal to the spec equation by equation."""
 
 from __future__ import annotations
 
@@ -8,12 +10,12 @@ import math
 import numpy as np
 import pytest
 
-from pia.dynamics import ode, ode_simplified
+from pia.dynamics import ode, ode_simplified, ode_spec
 from pia.dynamics._car import LOW_SPEED
 from pia.dynamics.registry import make_dynamics
 from pia.params import F3, SURFACE_GRIP
 
-MODELS = [ode, ode_simplified]
+MODELS = [ode, ode_spec, ode_simplified]
 
 
 def random_inputs(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -38,7 +40,8 @@ def random_inputs(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndar
 def scalar_full_ode(x, u, grip=1.0, p=F3):
     """C.1-C.7 for one car in plain Python, written from the appendix (with the issue's
     conventions and our documented regularisation, reference/ode.md), as an independent check
-    of the vectorised code. Only valid for vx >= slip floor (no low-speed blend there)."""
+    of the vectorised spec and fast layer. Only valid for vx >= slip floor (no low-speed
+    blend there)."""
     _, _, psi, vx, vy, r = (float(v) for v in x)
     delta = float(u[0]) / p.steer_ratio
     thr, brk, gear = float(u[1]), float(u[2]), int(round(float(u[3])))
@@ -94,12 +97,13 @@ def scalar_full_ode(x, u, grip=1.0, p=F3):
     )
 
 
-def test_derivatives_match_scalar_transcription_of_appendix_c():
+@pytest.mark.parametrize("model", [ode, ode_spec], ids=lambda m: m.__name__)
+def test_derivatives_match_scalar_transcription_of_appendix_c(model):
     rng = np.random.default_rng(7)
     x, u = random_inputs(rng, 300)
     x[:, 3] = rng.uniform(LOW_SPEED.slip_floor_mps, 75.0, 300)
     grip = rng.choice(list(SURFACE_GRIP.values()), 300)
-    xdot = ode.derivatives(x, u, grip=grip)
+    xdot = model.derivatives(x, u, grip=grip)
     want = np.stack([scalar_full_ode(x[i], u[i], grip[i]) for i in range(300)])
     np.testing.assert_allclose(xdot, want, rtol=1e-10, atol=1e-9)
 
@@ -108,10 +112,11 @@ def test_derivatives_match_scalar_transcription_of_appendix_c():
     "model, n",
     [
         (ode, 1000),
+        (ode_spec, 200),
         (ode_simplified, 200),
         pytest.param(ode_simplified, 1000, marks=pytest.mark.slow),
     ],
-    ids=["ode-1000", "ode_simplified-200", "ode_simplified-1000"],
+    ids=["ode-1000", "ode_spec-200", "ode_simplified-200", "ode_simplified-1000"],
 )
 def test_batched_equals_one_by_one(model, n):
     rng = np.random.default_rng(11)
@@ -182,35 +187,41 @@ def test_out_of_range_controls_are_clipped_as_documented(model):
     assert not np.array_equal(low, base)
 
 
-def test_slip_signs_restore_and_steering_turns_left():
+SPEC_AND_FAST = pytest.mark.parametrize("model", [ode_spec, ode], ids=lambda m: m.__name__)
+
+
+@SPEC_AND_FAST
+def test_slip_signs_restore_and_steering_turns_left(model):
     # positive steering wheel angle: front force to the left, yaw acceleration positive
     x = np.array([0, 0, 0, 30.0, 0, 0])
-    xdot = ode.derivatives(x, [1.0, 0, 0, 3])
+    xdot = model.derivatives(x, [1.0, 0, 0, 3])
     assert xdot[4] > 0 and xdot[5] > 0
     # a sideways drift to the left is opposed by both axles, no yaw moment sign error
-    xdot = ode.derivatives([0, 0, 0, 30.0, 1.0, 0], [0.0, 0, 0, 3])
+    xdot = model.derivatives([0, 0, 0, 30.0, 1.0, 0], [0.0, 0, 0, 3])
     assert xdot[4] < 0
     # a positive yaw rate is damped (front pushes right, rear left)
-    xdot = ode.derivatives([0, 0, 0, 30.0, 0, 0.3], [0.0, 0, 0, 3])
+    xdot = model.derivatives([0, 0, 0, 30.0, 0, 0.3], [0.0, 0, 0, 3])
     assert xdot[5] < 0
 
 
-def test_magic_formula_is_bounded_for_all_slips():
+@SPEC_AND_FAST
+def test_magic_formula_is_bounded_for_all_slips(model):
     alpha = np.linspace(-np.pi / 2, np.pi / 2, 2001)
     for tire in (F3.tire_front, F3.tire_rear):
-        mf = ode.magic_formula(alpha, tire, np.asarray(tire.D))
+        mf = model.magic_formula(alpha, tire, 1.0)
         assert np.abs(mf).max() <= tire.D + 1e-12
         # odd, increasing through zero with slope B C D
         np.testing.assert_allclose(mf, -mf[::-1], atol=1e-12)
-        slope = ode.magic_formula(np.asarray(1e-7), tire, np.asarray(tire.D)) / 1e-7
+        slope = model.magic_formula(np.asarray(1e-7), tire, 1.0) / 1e-7
         assert slope == pytest.approx(tire.B * tire.C * tire.D, rel=1e-6)
 
 
-def test_friction_ellipse_keeps_direction_and_caps_the_norm():
+@SPEC_AND_FAST
+def test_friction_ellipse_keeps_direction_and_caps_the_norm(model):
     rng = np.random.default_rng(5)
     fx, fy = rng.normal(0, 5000, 500), rng.normal(0, 5000, 500)
     cx, cy = np.full(500, 3000.0), np.full(500, 4000.0)
-    gx, gy = ode.friction_ellipse(fx, fy, cx, cy)
+    gx, gy = model.friction_ellipse(fx, fy, cx, cy)
     norm = np.hypot(gx / (cx + 1.0), gy / (cy + 1.0))
     assert norm.max() <= 1.0 + 1e-12
     np.testing.assert_allclose(np.arctan2(gy, gx), np.arctan2(fy, fx), atol=1e-12)
@@ -228,9 +239,10 @@ def test_grip_scales_lateral_capacity(model):
     assert ay[0.86] / ay[1.0] == pytest.approx(0.86, rel=0.05)
 
 
-def test_rpm_follows_c5():
+@SPEC_AND_FAST
+def test_rpm_follows_c5(model):
     vx = np.array([0.0, 10.0, 30.0, 80.0])
-    rpm = ode.engine_rpm(vx, np.array([1, 2, 4, 1]))
+    rpm = model.engine_rpm(vx, np.array([1, 2, 4, 1]))
     tau = np.array([2.75, 2.07, 1.37, 2.75]) * 2.833
     want = np.clip(vx * tau / 0.2785 * 60 / (2 * np.pi), 1700, 7500)
     np.testing.assert_allclose(rpm, want, rtol=1e-12)

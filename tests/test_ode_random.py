@@ -1,11 +1,12 @@
-"""Robustness: random controls (full lock, pedals, standstill) keep both ODEs finite."""
+"""Robustness: random controls (full lock, pedals, standstill) keep the ODEs finite (the
+full model's spec and fast layer, and the simplified model)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from pia.dynamics import gearbox, ode, ode_simplified
+from pia.dynamics import gearbox, ode, ode_simplified, ode_spec
 
 
 def random_drive(model, n_cars: int, n_steps: int, seed: int) -> np.ndarray:
@@ -27,7 +28,7 @@ def random_drive(model, n_cars: int, n_steps: int, seed: int) -> np.ndarray:
     return x
 
 
-@pytest.mark.parametrize("model", [ode, ode_simplified], ids=lambda m: m.__name__)
+@pytest.mark.parametrize("model", [ode, ode_spec, ode_simplified], ids=lambda m: m.__name__)
 def test_15000_random_car_steps_stay_finite(model):
     x = random_drive(model, n_cars=60, n_steps=250, seed=1)
     assert np.abs(x[:, 3:]).max() < 200.0  # no blow-up to absurd speeds or yaw rates

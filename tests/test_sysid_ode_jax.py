@@ -1,12 +1,13 @@
 """Equivalence: the JAX transcription (pia/sysid/ode_jax.py) against the NumPy spec
-(pia/dynamics/ode.py), float64, across random states and controls (STYLE.md #9)."""
+(pia/dynamics/ode_spec.py; the fast NumPy layer is held to the same spec by
+tests/test_ode_spec.py), float64, across random states and controls (STYLE.md #9)."""
 
 import dataclasses
 
 import numpy as np
 import pytest
 
-from pia.dynamics import ode
+from pia.dynamics import ode_spec
 from pia.params import F3, Pacejka
 from pia.sysid import ode_jax
 
@@ -52,7 +53,7 @@ def assert_states_close(a, b, what):
 @pytest.mark.parametrize("seed", [0, 1])
 def test_one_step_equals_numpy(car, seed):
     x, u, g = random_batch(seed)
-    assert_states_close(ode_jax.step(car, x, u, g), ode.step(x, u, car, g), "one step")
+    assert_states_close(ode_jax.step(car, x, u, g), ode_spec.step(x, u, car, g), "one step")
 
 
 @pytest.mark.parametrize("car", [F3, OTHER_CAR], ids=["F3", "other"])
@@ -64,7 +65,7 @@ def test_rollout_50_steps_equals_numpy(car):
     xs = ode_jax.rollout(car, x, us, g)
     xn = x
     for t in range(50):
-        xn = ode.step(xn, us[t], car, g)
+        xn = ode_spec.step(xn, us[t], car, g)
         assert_states_close(xs[t + 1], xn, f"step {t + 1}")
 
 

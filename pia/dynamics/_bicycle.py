@@ -1,10 +1,12 @@
-"""The parts of the Appendix C bicycle model that the full and simplified ODEs share.
+"""The parts of the Appendix C bicycle model that the full and simplified ODEs share (fast layer).
 
 Slip angles (C.2), drivetrain (C.5), longitudinal forces (C.6), the rigid-body equations
 (C.1), the low-speed regularisation, the RK4 integrator, the public-API plumbing and the
 Dynamics-protocol class. Each ODE variant supplies only its normal loads and tyre laws
-(`ode.py`, `ode_simplified.py`). Decisions that depart from the letter of the appendix are
-listed in reference/ode.md.
+(`ode.py`, `ode_simplified.py`). Written for speed (axle-stacked (2, ...) arrays, field-first
+state, in-place row updates, exact-zero terms skipped); the same equations as plain NumPy, in
+the paper's order, are the spec `ode_spec.py`, and tests/test_ode_spec.py holds the two equal.
+Decisions that depart from the letter of the appendix are listed in reference/ode.md.
 """
 
 from __future__ import annotations

@@ -1,5 +1,7 @@
 """Inputs of the Appendix C ODEs: state/control layout, checks, per-car constants and the
-per-period preparation of a control, shared by the full and the simplified model.
+per-period preparation of a control, shared by the full and the simplified model. The checks
+(`check_state`, `check_controls`), the layout and the low-speed constants serve the spec
+(`ode_spec.py`) as well; `CarConstants` and `Controls` are the fast layer's folded forms.
 
 Decisions (clipping vs errors, low-speed constants) are listed in reference/ode.md.
 """
@@ -179,16 +181,13 @@ def check_state(x: np.ndarray) -> np.ndarray:
     return x
 
 
-def prepare_controls(
-    u: np.ndarray, params: CarParams, grip: float | np.ndarray, batch_shape: tuple[int, ...]
-) -> Controls:
-    """Check u (..., 4) and grip, clip to their ranges and derive the per-period terms.
-
-    Out-of-range values are clipped, not rejected (reference/ode.md): throttle and brake to
-    [0, 1], gear rounded (C.5: g = round(G)) and clipped to 1..6. delta_cmd is not clipped
-    (Table 3 gives no steering lock; the environment applies its own). NaN/inf raise
-    ValueError naming the field; grip must be finite and in GRIP_RANGE.
-    """
+def check_controls(
+    u: np.ndarray, grip: float | np.ndarray, batch_shape: tuple[int, ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """u (..., 4) and grip as float64, broadcast with the state's batch shape to
+    (*shape, 4) and (*shape) (read-only views). ValueError naming the control field if
+    malformed or NaN/inf; grip must be finite and in GRIP_RANGE. Nothing is clipped here
+    (clipping is physics: decision 8 of reference/ode.md)."""
     u = np.asarray(u, dtype=np.float64)
     if u.ndim < 1 or u.shape[-1] != len(CONTROL_FIELDS):
         raise ValueError(f"control must have shape (..., {len(CONTROL_FIELDS)}), got {u.shape}")
@@ -210,14 +209,29 @@ def prepare_controls(
             f"batch shapes do not broadcast: state {batch_shape}, control {u.shape[:-1]}, "
             f"grip {grip.shape}"
         ) from err
+    return np.broadcast_to(u, shape + (len(CONTROL_FIELDS),)), np.broadcast_to(grip, shape)
+
+
+def prepare_controls(
+    u: np.ndarray, params: CarParams, grip: float | np.ndarray, batch_shape: tuple[int, ...]
+) -> Controls:
+    """Check u (..., 4) and grip (`check_controls`), clip to their ranges and derive the
+    per-period terms.
+
+    Out-of-range values are clipped, not rejected (reference/ode.md): throttle and brake to
+    [0, 1], gear rounded (C.5: g = round(G)) and clipped to 1..6. delta_cmd is not clipped
+    (Table 3 gives no steering lock; the environment applies its own). NaN/inf raise
+    ValueError naming the field; grip must be finite and in GRIP_RANGE.
+    """
+    u, grip = check_controls(u, grip, batch_shape)
+    shape = grip.shape
     k = car_constants(params)
-    u = np.broadcast_to(u, shape + (len(CONTROL_FIELDS),))
     delta = u[..., 0] / k.steer_ratio
     throttle = np.minimum(np.maximum(u[..., 1], 0.0), 1.0)
     brake = np.minimum(np.maximum(u[..., 2], 0.0), 1.0)
     gear = np.clip(np.rint(u[..., 3]), 1, len(k.gear_ratios)).astype(np.int64)
     tau = k.gear_ratios[gear - 1] * k.final_drive
-    grip = np.array(np.broadcast_to(grip, shape))
+    grip = np.array(grip)
     return Controls(
         delta_rad=delta,
         sin_delta=np.sin(delta),

@@ -1,12 +1,23 @@
-"""The full vehicle ODE of Appendix C: a 6-state, 4-input rear-drive bicycle model.
+"""The full vehicle ODE of Appendix C, fast layer: a 6-state, 4-input rear-drive bicycle model.
+
+The spec is pia/dynamics/ode_spec.py (C.1 -> C.7 as the paper writes them, plain NumPy);
+read that one beside the paper. This module and the two it builds on (`_bicycle.py`: C.1,
+C.2, C.5, C.6, RK4, the Dynamics class shared with F.9; `_car.py`: inputs, checks, per-car
+constants) compute the same numbers 1.3-1.6x faster: front and rear axle as one (2, ...)
+stack, the state field-first, per-period control products folded once, in-place row writes,
+Table 5 by grid arithmetic, and terms that are exactly zero skipped (E, S_h, S_v where the
+tyre has none; the low-speed blend when every car is above 3 m/s). tests/test_ode_spec.py
+holds it equal to the spec equation by equation at a stated tolerance (rounding only); where
+they disagree beyond it, the spec is right. The environment runs this layer (registry name
+"ode"); `ode_spec.SpecOdeDynamics` runs the spec behind the same protocol.
 
 State x = [X, Y, psi, vx, vy, r] (m, m, rad, m/s, m/s, rad/s; body-frame velocities, vy
 positive to the left); control u = [delta_cmd, D, B, G] (steering-wheel angle rad, throttle
-and brake in [0, 1], gear 1..6). Forces follow C.2-C.7 in order; C.1 turns them into xdot.
-`step` advances one 25 Hz control period with two 20 ms RK4 substeps, control held.
-Everything is float64 NumPy, batched over any leading axes. reference/ode.md maps each
-equation and parameter to the code and lists every decision taken where the appendix is
-ambiguous (slip signs, E inside the sine, low-speed regularisation, ...).
+and brake in [0, 1], gear 1..6). `step` advances one 25 Hz control period with two 20 ms RK4
+substeps, control held. Everything is float64 NumPy, batched over any leading axes.
+reference/ode.md maps each equation and parameter to both layers and lists every decision
+taken where the appendix is ambiguous (slip signs, E inside the sine, low-speed
+regularisation, ...).
 """
 
 from __future__ import annotations
@@ -107,10 +118,12 @@ def pacejka(alpha_rad: np.ndarray, t: TyreColumns, peak: np.ndarray) -> np.ndarr
     return mf + t.Sv if t.has_sv else mf
 
 
-def magic_formula(alpha_rad: np.ndarray, tire: Pacejka, peak: np.ndarray) -> np.ndarray:
-    """C.4 for one tyre (see `pacejka`), alpha and peak of the same batch shape."""
+def magic_formula(alpha_rad: np.ndarray, tire: Pacejka, grip: float | np.ndarray) -> np.ndarray:
+    """C.4 per unit load for one tyre (see `pacejka`), grip broadcastable to alpha's shape;
+    same signature as `ode_spec.magic_formula`."""
     alpha_rad = np.asarray(alpha_rad, dtype=np.float64)
-    return pacejka(alpha_rad, tyre_columns((tire,), alpha_rad.ndim), peak)[0]
+    peak = tire.D * np.asarray(grip, dtype=np.float64)
+    return pacejka(alpha_rad[None], tyre_columns((tire,), alpha_rad.ndim), peak[None])[0]
 
 
 def friction_ellipse(
@@ -173,7 +186,8 @@ def step(
 
 
 class OdeDynamics(BicycleDynamics):
-    """The full Appendix C ODE behind the Dynamics protocol (registry name "ode")."""
+    """The full Appendix C ODE behind the Dynamics protocol (registry name "ode"), fast layer;
+    `ode_spec.SpecOdeDynamics` is the same model on the spec."""
 
     name = "ode"
 

@@ -1,7 +1,9 @@
 """The simplified ODE of Appendix F.9: the Appendix C bicycle model without aerodynamic loads,
 load transfer, Pacejka nonlinearity and friction-ellipse coupling.
 
-Same state, control, API and integrator as `pia.dynamics.ode`. What changes (reference/ode.md):
+Same state, control, API and integrator as `pia.dynamics.ode`, and like it written on the fast
+layer (`_bicycle.py`); it has no spec module of its own yet: read it as `ode_spec.py` with
+the changes below. What changes (reference/ode.md):
 - normal loads are the static C.3 loads only (no downforce); the full model has no load
   transfer either, so "no load transfer" needs no change;
 - lateral tyres are linear: F_y = F_z * C_alpha * alpha with the per-unit-load cornering

@@ -1,4 +1,5 @@
-"""The Appendix C ODE (pia/dynamics/ode.py) transcribed to JAX, differentiable in its parameters.
+"""The Appendix C ODE (the NumPy spec, pia/dynamics/ode_spec.py) transcribed to JAX,
+differentiable in its parameters.
 
 Same equations, same order, same low-speed regularisation and clipping as the NumPy spec
 (reference/ode.md, decisions 1-11): C.2 restoring slip signs with the 4 m/s floor and the
