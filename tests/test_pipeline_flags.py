@@ -52,6 +52,34 @@ BAD = [
     ("--agent.max_std", ["0"], "> 0"),
     ("--agent.max_std", ["0.01"], "min_std"),
     ("--agent.prior_mean", ["often"], "must be true or false"),
+    ("--agent.enc_dim", ["0"], ">= 1"),
+    ("--agent.mlp_dim", ["0"], ">= 1"),
+    ("--agent.latent_dim", ["0"], ">= 1"),
+    ("--agent.latent_dim", ["12"], "the TD-MPC2 config refuses"),  # not a multiple of 8
+    ("--agent.num_enc_layers", ["0"], ">= 1"),
+    ("--agent.num_q", ["1"], ">= 2"),
+    ("--agent.dropout", ["1"], "in [0, 1)"),
+    ("--agent.simnorm_dim", ["0"], ">= 1"),
+    ("--agent.num_bins", ["1"], ">= 2"),
+    ("--agent.vmin", ["nan"], "finite"),
+    ("--agent.vmax", ["inf"], "finite"),
+    ("--agent.log_std_min", ["nan"], "finite"),
+    ("--agent.log_std_max", ["inf"], "finite"),
+    ("--agent.horizon", ["0"], ">= 1"),
+    ("--agent.min_std", ["0"], "> 0"),
+    ("--agent.temperature", ["0"], "> 0"),
+    ("--agent.uncertainty_coef", ["-1"], ">= 0"),
+    ("--agent.lr", ["0"], "> 0"),
+    ("--agent.enc_lr", ["-0.0001"], "> 0"),
+    ("--agent.grad_clip_norm", ["0"], "> 0"),
+    ("--agent.consistency_coef", ["-1"], ">= 0"),
+    ("--agent.reward_coef", ["-1"], ">= 0"),
+    ("--agent.value_coef", ["-1"], ">= 0"),
+    ("--agent.rho", ["0"], "in (0, 1]"),
+    ("--agent.entropy_coef", ["-1"], ">= 0"),
+    ("--agent.termination_coef", ["-1"], ">= 0"),
+    ("--agent.tau", ["1.5"], "in (0, 1]"),
+    ("--agent.scale_tau", ["0"], "in (0, 1]"),
     ("--pretrain.steps", ["-5"], ">= 1"),
     ("--pretrain.steps", ["0"], ">= 1"),
     ("--pretrain.checkpoint_every", ["0"], ">= 1"),
@@ -166,10 +194,30 @@ def test_every_agent_field_reaches_the_tdmpc2_config():
     agent = AgentConfig(preset="tiny", batch_size=7, num_samples=40, iterations=3,
                         discount=0.9, uncertainty="fowm", task_conditioning="none")  # fmt: skip
     tcfg = agent.tdmpc2(num_tracks=4, num_sources=2)
+    from pia.pipeline.config import PRESET_FIELDS
+    from pia.tdmpc2.config import preset
+
     derived = {"num_elites", "num_pi_trajs"}  # their defaults mean "Table 18's proportion"
     for f in dataclasses.fields(AgentConfig):
-        if f.name not in derived | {"preset"}:
+        if f.name not in derived | {"preset"} | set(PRESET_FIELDS):
             assert getattr(tcfg, f.name) == getattr(agent, f.name), f.name
+    tiny = preset("tiny")
+    other = {"enc_dim": 24, "mlp_dim": 48, "latent_dim": 32, "num_enc_layers": 3, "num_q": 3,
+             "dropout": 0.25, "simnorm_dim": 4, "num_bins": 51, "vmin": -5.0, "vmax": 5.0,
+             "log_std_min": -5.0, "log_std_max": 1.0, "horizon": 5, "min_std": 0.1,
+             "temperature": 1.0, "uncertainty_coef": 0.01, "lr": 1e-4, "enc_lr": 1e-4,
+             "grad_clip_norm": 10.0, "consistency_coef": 20.0, "reward_coef": 0.2,
+             "value_coef": 0.2, "rho": 0.7, "entropy_coef": 1e-4, "termination_coef": 0.5,
+             "tau": 0.05, "scale_tau": 0.05}  # fmt: skip
+    assert set(other) == set(PRESET_FIELDS)
+    agent_fields = {f.name for f in dataclasses.fields(AgentConfig)} - {"preset"}
+    slots = {"num_tracks", "num_sources"}  # the experiment's one-hot slots, derived
+    assert {f.name for f in dataclasses.fields(tiny)} == agent_fields | slots  # all reachable
+    for name, value in other.items():  # None keeps the preset's value; a given one wins
+        assert getattr(tcfg, name) == getattr(tiny, name), name
+        assert value != getattr(tiny, name), name
+        given = dataclasses.replace(agent, **{name: value}).tdmpc2(4, 2)
+        assert getattr(given, name) == value, name
     assert (tcfg.num_tracks, tcfg.enc_dim) == (4, 16)  # the tiny preset's width
     # Table 18's proportions of the population (64 and 24 of 512), not the preset's counts
     assert (tcfg.num_elites, tcfg.num_pi_trajs) == (5, 2)

@@ -2,11 +2,12 @@
 
 Each field states its rule where it is defined, `episodes: int = param(4, lo=1)`, and
 `validate(obj, section)` checks every field against its annotation (int, float, str, bool,
-tuple[str, ...], tuple[float, ...] or a fixed tuple[float, float]) and its rule when the
-object is built. A bad value raises ValueError naming
-the flag and the value given (`--buffer.episodes -5: must be an integer >= 1`), so a command
-stops before any work and before its run directory records the config. A new field only
-needs its `param(...)`: tests check that every field of every section has a rule.
+tuple[str, ...], tuple[float, ...] or a fixed tuple[float, float]; `int | None` and
+`float | None` accept None, "not given") and its rule when the object is built. A bad
+value raises ValueError naming the flag and the value given (`--buffer.episodes -5: must
+be an integer >= 1`), so a command stops before any work and before its run directory
+records the config. A new field only needs its `param(...)`: tests check that every field
+of every section has a rule.
 """
 
 from __future__ import annotations
@@ -113,6 +114,12 @@ def _check_floats(where: str, kind: str, value: Any, r: Rule) -> None:
         _check_scalar(f"{where} entry", "float", item, r)
 
 
+def optional_kind(kind: str) -> tuple[str, bool]:
+    """('int', True) for 'int | None', (kind, False) for any other annotation."""
+    base = kind.removesuffix(" | None")
+    return base, base != kind
+
+
 def validate(obj: Any, section: str) -> None:
     """Check every field of the dataclass instance `obj` (flags `--section.field`)."""
     for f in dataclasses.fields(obj):
@@ -126,6 +133,9 @@ def validate(obj: Any, section: str) -> None:
                 continue
             raise TypeError(f"{type(obj).__name__}.{f.name} has no validation rule (use param)")
         kind = f.type.__name__ if isinstance(f.type, type) else str(f.type)
+        kind, optional = optional_kind(kind)
+        if optional and value is None:
+            continue  # 'not given': the field's docstring says what stands in (a preset's)
         if kind.startswith("tuple[str"):
             if not isinstance(value, tuple):
                 raise ValueError(f"{where} {value!r}: must be a list of strings")

@@ -233,6 +233,63 @@ class AgentConfig:
     """Start every MPPI plan from the policy prior's trajectory instead of the last plan's
     mean (false: TD-MPC2 as published; reference/tdmpc2.md "Planning near the prior")."""
 
+    # The rest of TDMPC2Config (pia/tdmpc2/config.py, Table 18): None, the default, keeps the
+    # preset's value; a value given wins. Each is `--agent.NAME`.
+    enc_dim: int | None = param(None, lo=1)
+    """Encoder hidden width."""
+    mlp_dim: int | None = param(None, lo=1)
+    """Hidden width of the dynamics, reward, Q and policy MLPs."""
+    latent_dim: int | None = param(None, lo=1)
+    """Latent size; a multiple of `simnorm_dim`."""
+    num_enc_layers: int | None = param(None, lo=1)
+    """Encoder depth (hidden layers + the latent layer)."""
+    num_q: int | None = param(None, lo=2)
+    """Q-functions in the ensemble (Table 18: 5)."""
+    dropout: float | None = param(None, lo=0, hi=1, hi_open=True)
+    """Dropout of each Q-function's first hidden layer."""
+    simnorm_dim: int | None = param(None, lo=1)
+    """SimNorm group size V."""
+    num_bins: int | None = param(None, lo=2)
+    """Bins of the two-hot reward and value regression."""
+    vmin: float | None = param(None)
+    """Lowest bin centre, symlog units."""
+    vmax: float | None = param(None)
+    """Highest bin centre, symlog units."""
+    log_std_min: float | None = param(None)
+    """Lower bound of the policy prior's log-std."""
+    log_std_max: float | None = param(None)
+    """Upper bound of the policy prior's log-std."""
+    horizon: int | None = param(None, lo=1)
+    """Planning horizon H, also the training sequence length."""
+    min_std: float | None = param(None, lo=0, lo_open=True)
+    """Lower clamp of the MPPI sampling std."""
+    temperature: float | None = param(None, lo=0, lo_open=True)
+    """MPPI temperature."""
+    uncertainty_coef: float | None = param(None, lo=0)
+    """Coefficient of the planning uncertainty penalty."""
+    lr: float | None = param(None, lo=0, lo_open=True)
+    """Adam learning rate of the world model and the prior."""
+    enc_lr: float | None = param(None, lo=0, lo_open=True)
+    """Adam learning rate of the encoder."""
+    grad_clip_norm: float | None = param(None, lo=0, lo_open=True)
+    """Global gradient-norm clip."""
+    consistency_coef: float | None = param(None, lo=0)
+    """Weight of the latent consistency loss."""
+    reward_coef: float | None = param(None, lo=0)
+    """Weight of the reward cross-entropy."""
+    value_coef: float | None = param(None, lo=0)
+    """Weight of the Q cross-entropy."""
+    rho: float | None = param(None, lo=0, lo_open=True, hi=1)
+    """Temporal weight of the sequence losses."""
+    entropy_coef: float | None = param(None, lo=0)
+    """Policy prior entropy coefficient."""
+    termination_coef: float | None = param(None, lo=0)
+    """Weight of the termination BCE."""
+    tau: float | None = param(None, lo=0, lo_open=True, hi=1)
+    """Polyak rate of the target Q-functions."""
+    scale_tau: float | None = param(None, lo=0, lo_open=True, hi=1)
+    """Rate of the running value-scale estimate."""
+
     def __post_init__(self) -> None:
         validate(self, "agent")
         self.tdmpc2(num_tracks=1, num_sources=2)  # the combination must be valid too
@@ -248,6 +305,7 @@ class AgentConfig:
         base = preset(self.preset)
         changes = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         del changes["preset"]
+        changes = {k: v for k, v in changes.items() if v is not None}  # None: the preset's
         n = self.num_samples
         if self.num_elites == 0:  # the preset's own counts never leak into another population
             changes["num_elites"] = max(1, round(n * 64 / 512))
@@ -261,6 +319,12 @@ class AgentConfig:
                 f"--agent.preset {self.preset!r} with {given}: the TD-MPC2 config refuses "
                 f"this combination ({err})"
             ) from None
+
+
+PRESET_FIELDS = tuple(
+    f.name for f in dataclasses.fields(AgentConfig) if str(f.type).endswith(" | None")
+)
+"""AgentConfig's fields that default to None, "the preset's value"."""
 
 
 @dataclass(frozen=True)
@@ -379,6 +443,7 @@ class RunConfig:
 
 ADDED_FIELDS: dict[tuple[str, str], Any] = {
     ("buffer", "ode_grip_range"): [1.0, 1.0],
+    **{("agent", name): None for name in PRESET_FIELDS},
 }
 """(section, field) -> its value (as JSON) that reproduces the behaviour before the field
 existed, which must be its default: fields added after run directories were made. Add a new

@@ -11,7 +11,7 @@ import textwrap
 from functools import cache
 from typing import Any
 
-from pia.pipeline.checks import tuple_arity
+from pia.pipeline.checks import optional_kind, tuple_arity
 
 _BOOLS = {"true": True, "false": False, "1": True, "0": False, "on": True, "off": False}
 
@@ -55,8 +55,9 @@ def add_flags(parser: argparse.ArgumentParser, cls: type, prefix: str = "") -> N
         # argparse %-formats help text: a literal '%' in a docstring must be doubled
         kwargs: dict[str, Any] = {"default": None, "help": docs.get(f.name, "").replace("%", "%%")}
         kwargs["metavar"] = f.name.upper()
-        if f.type in _SCALARS:
-            kwargs["type"] = _SCALARS[f.type]
+        kind = optional_kind(str(f.type))[0]  # an optional field's flag gives a value
+        if kind in _SCALARS:
+            kwargs["type"] = _SCALARS[kind]
         elif str(f.type).startswith("tuple[str"):
             kwargs["nargs"] = "*"
         elif str(f.type).startswith("tuple[float"):  # a range (LO HI) or a list of numbers
