@@ -1,83 +1,78 @@
-"""Golden trajectories of the target simulator, and the guarantee that it is not the ODE."""
+"""Golden trajectories of the target simulator (golden/target/, `cli.py golden target
+--regen`), and the guarantee that it is not the ODE."""
 
 from __future__ import annotations
-
-import importlib.util
-import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from pia import golden
 from pia.dynamics import target_scenarios as sc
 from pia.dynamics.ode import OdeDynamics
 from pia.dynamics.target import TargetDynamics
 from pia.dynamics.target_model import IDX
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _generator():
-    spec = importlib.util.spec_from_file_location(
-        "golden_target", ROOT / "reference/golden_target.py"
-    )
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-gt = _generator()
+from pia.golden import target as gt
 
 
 @pytest.fixture(scope="module")
-def golden() -> dict[str, np.ndarray]:
-    return gt.load()
+def fleet() -> tuple[dict, dict[str, np.ndarray]]:
+    return golden.load("target/fleet")
 
 
-def test_sidecar_describes_the_file(golden):
-    meta = json.loads(gt.GOLDEN.with_suffix(".json").read_text())
-    assert meta["format"] == gt.FORMAT
-    assert meta["arrays"]["states"] == list(golden["states"].shape)
-    assert meta["params_digest"] == TargetDynamics().params_digest(), (
+def test_sidecar_describes_the_file(fleet):
+    meta, stored = fleet
+    assert meta["case"]["params_digest"] == TargetDynamics().params_digest(), (
         "parameters changed since the golden file was written: review, then "
-        "python reference/golden_target.py --regen"
+        "python cli.py golden target --regen --accept-changes"
     )
-    assert [c["name"] for c in meta["cars"]] == [s[0] for s in gt.SCENARIOS]
-    assert {"atol", "rtol", "unit", "reason"} <= set(meta["tolerance"])
+    assert [c["name"] for c in meta["case"]["cars"]] == list(gt.NAMES)
+    assert meta["arrays"]["states"]["labels"]["car"] == list(gt.NAMES)
 
 
-def test_replay_matches_golden(golden):
-    msg = gt.mismatch(golden["states"], gt.replay(golden))
-    assert msg is None, msg
+def test_replay_matches_golden(fleet):
+    meta, stored = fleet
+    report = golden.compare_file(meta, stored, gt.replay(stored))
+    assert report is None, report
 
 
-def test_mismatch_reports_where_and_by_how_much(golden):
-    states = golden["states"].copy()
+def test_mismatch_reports_where_and_by_how_much(fleet):
+    meta, stored = fleet
+    states = stored["states"].copy()
     states[7, 2, IDX["vy_mps"]] += 1e-3
-    msg = gt.mismatch(golden["states"], states)
-    assert msg is not None and "vy_mps" in msg and "step 7 car 2" in msg and "cornering" in msg
+    report = golden.compare_file(meta, stored, {"states": states})
+    others = states[..., 2:].size  # every field but x_m, y_m
+    assert report == (
+        f"golden/target/fleet.npz: states:other: 1 of {others} values out of tolerance (|diff| <= "
+        "1e-07 + 1e-09 |golden| each field's unit (suffix of its label); gears: gear numbers); "
+        f"first at index (7, 2, {IDX['vy_mps']}) (step 7, car 2 (cornering), field "
+        f"{IDX['vy_mps']} (vy_mps)): got {states[7, 2, IDX['vy_mps']]!r}, golden "
+        f"{stored['states'][7, 2, IDX['vy_mps']]!r} (|diff| 0.001 > 1e-07); worst at index "
+        f"(7, 2, {IDX['vy_mps']}) (step 7, car 2 (cornering), field {IDX['vy_mps']} (vy_mps)): "
+        "|diff| 0.001"
+    ), report
 
 
-def test_target_differs_measurably_from_the_ode(golden):
+def test_target_differs_measurably_from_the_ode(fleet):
     """The golden controls replayed on the ODE from the same pose and speed end elsewhere.
 
     The gap is the point of the target simulator (issue 5): if it ever became a copy of the
     ODE this fails. Thresholds: 1 m of position or 0.5 m/s of speed after 20 s on every
     scenario that moves (the standstill car stays at rest in both).
     """
-    s0 = golden["states"][0]
+    _, stored = fleet
+    s0 = stored["states"][0]
     ode = OdeDynamics()
     x0 = ode.initial_state(
         s0[:, IDX["x_m"]], s0[:, IDX["y_m"]], s0[:, IDX["yaw_rad"]], s0[:, IDX["vx_mps"]]
     )
-    ode_states = sc.replay(ode, x0, golden["controls"], golden["grip"])  # (T+1, N, 6)
-    tgt = golden["states"]
+    ode_states = sc.replay(ode, x0, stored["controls"], stored["grip"])  # (T+1, N, 6)
+    tgt = stored["states"]
     dpos = np.hypot(ode_states[-1, :, 0] - tgt[-1, :, 0], ode_states[-1, :, 1] - tgt[-1, :, 1])
     dspeed = np.abs(
         np.hypot(ode_states[:, :, 3], ode_states[:, :, 4])
         - np.hypot(tgt[:, :, IDX["vx_mps"]], tgt[:, :, IDX["vy_mps"]])
     ).max(axis=0)
-    for i, (name, *_) in enumerate(gt.SCENARIOS):
+    for i, name in enumerate(gt.NAMES):
         if name == "standstill":
             assert dpos[i] < 1e-9
             continue

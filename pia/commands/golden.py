@@ -1,54 +1,68 @@
-"""`cli.py golden [--regen]`: the one command behind golden/. Lists the seeded generators in
-reference/golden_*.py; with --regen runs each of them with --regen (a deliberate act: commit
-the new files with a message that says why the old numbers were wrong or what changed)."""
+"""`cli.py golden [SET ...]`: the one command behind golden/ (pia.golden).
+
+python cli.py golden                          list the sets, their files and tests
+python cli.py golden ode --regen --dry-run    regenerate in memory, say what would change
+python cli.py golden ode --regen              write; refuses files whose arrays changed
+python cli.py golden ode --regen --accept-changes   ... and overwrites them (deliberate:
+                                              the commit says why the old numbers were
+                                              wrong or what changed)
+python cli.py golden track --actual DIR       compare a foreign implementation's outputs
+                                              (DIR/track/oval_queries.npz, ...) with the
+                                              golden files (reference/porting.md)
+"""
 
 from __future__ import annotations
 
-import subprocess
-import sys
+import functools
 from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[2]
-
-SETS = ("env", "fowm", "iql", "ode", "target", "tdmpc2")
-"""The golden sets, golden/<name>/ each written by reference/golden_<name>.py (listed with
-their tests in golden/README.md); a generator not named here is an error, not a silent
-extra set."""
-
-
-def generators() -> list[Path]:
-    """reference/golden_<name>.py of every set in `SETS`; RuntimeError naming a missing
-    generator or one that is not listed."""
-    found = sorted((ROOT / "reference").glob("golden_*.py"))
-    names = tuple(p.stem.removeprefix("golden_") for p in found)
-    if names != SETS:
-        raise RuntimeError(
-            f"reference/golden_*.py gives sets {list(names)}, pia/commands/golden.py SETS "
-            f"lists {list(SETS)}: add the new set to SETS and golden/README.md"
-        )
-    return found
 
 
 def _run(args) -> int:
-    names = {p.stem.removeprefix("golden_"): p for p in generators()}
-    chosen = args.names or sorted(names)
-    unknown = sorted(set(chosen) - set(names))
+    from pia import golden
+
+    chosen = args.names or list(golden.SETS)
+    unknown = [n for n in chosen if n not in golden.SETS]
     if unknown:
-        raise ValueError(f"unknown golden set(s) {unknown}; available: {sorted(names)}")
-    if not args.regen:
-        for name in chosen:
-            print(f"{name}: python {names[name].relative_to(ROOT)} --regen -> golden/{name}/")
-        print("(nothing written; pass --regen to regenerate)")
-        return 0
-    status = 0
+        raise ValueError(f"unknown golden set(s) {unknown}; available: {list(golden.SETS)}")
+    chosen = [n for n in golden.SETS if n in chosen]  # the port's order: track before env
+    say = functools.partial(print, flush=True)
+    if args.regen:
+        return golden.regen(
+            [(n, functools.partial(golden.build, n)) for n in chosen],
+            accept_changes=args.accept_changes,
+            dry_run=args.dry_run,
+            out=say,
+        )
+    if args.accept_changes or args.dry_run:
+        raise ValueError("--accept-changes and --dry-run go with --regen")
+    if args.actual is not None:
+        return int(any([golden.check_actual(n, Path(args.actual), out=say) for n in chosen]))
     for name in chosen:
-        print(f"== regenerating golden/{name}/", flush=True)
-        status |= subprocess.call([sys.executable, str(names[name]), "--regen"], cwd=ROOT)
-    return status
+        s = golden.SETS[name]
+        files = golden.committed(name)
+        say(f"{name}: {s.what}")
+        say(f"    golden/{name}/: {len(files)} files; module {s.module}; {', '.join(s.tests)}")
+    say("(nothing written; --regen regenerates, --actual DIR checks a port's outputs)")
+    return 0
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("golden", help="list or regenerate the golden reference files")
-    p.add_argument("names", nargs="*", help="golden sets (default: all)")
-    p.add_argument("--regen", action="store_true", help="overwrite golden/ from the generators")
+    p = subparsers.add_parser(
+        "golden", help="list, regenerate or check against the golden reference files"
+    )
+    p.add_argument("names", nargs="*", help="golden sets (default: all, in the port's order)")
+    p.add_argument("--regen", action="store_true", help="regenerate golden/ from the code")
+    p.add_argument(
+        "--accept-changes",
+        action="store_true",
+        help="with --regen: overwrite files whose arrays changed (otherwise refused)",
+    )
+    p.add_argument(
+        "--dry-run", action="store_true", help="with --regen: compare only, write nothing"
+    )
+    p.add_argument(
+        "--actual",
+        metavar="DIR",
+        help="compare the .npz files under DIR (same relative paths as golden/) with the goldens",
+    )
     p.set_defaults(func=_run)

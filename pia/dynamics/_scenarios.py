@@ -1,5 +1,6 @@
-"""Driving scenarios that lock the ODEs down: the golden trajectories (reference/golden_ode.py)
-and the physics sanity tests drive the cars through these closed-loop manoeuvres.
+"""Driving scenarios that lock the ODEs down: the golden trajectories (pia.golden.ode, which
+also holds their tolerances) and the physics sanity tests drive the cars through these
+closed-loop manoeuvres.
 
 Each scenario starts N cars from given states and, every 25 Hz period, chooses a control from
 the current state with a simple deterministic driver (speed-holding throttle, the rpm shift
@@ -174,17 +175,6 @@ def run_scenario(model: ModuleType, sc: Scenario) -> dict[str, np.ndarray]:
     return {"states": states, "controls": controls, "grip": grip}
 
 
-FIELD_ATOL = (1e-6, 1e-6, 1e-9, 1e-8, 1e-8, 1e-9)
-"""Golden comparison tolerance per state field (m, m, rad, m/s, m/s, rad/s), plus
-GOLDEN_RTOL relative. Reason: the replay runs the same float64 code, so differences come
-only from last-ulp differences of libm/SIMD transcendentals between NumPy builds, grown over
-<= 750 steps (measured growth of a 1e-13 start perturbation: see reference/ode.md); any
-change to the physics moves states by orders of magnitude more."""
-
-GOLDEN_RTOL = 1e-9
-"""Relative part of the golden tolerance, -."""
-
-
 def replay(model: ModuleType, states: np.ndarray, controls: np.ndarray, grip: np.ndarray):
     """Open-loop replay: from states[0], apply the recorded controls; returns (T+1, N, 6)."""
     out = np.empty_like(states)
@@ -193,26 +183,3 @@ def replay(model: ModuleType, states: np.ndarray, controls: np.ndarray, grip: np
         x = model.step(x, controls[t], None, grip)
         out[t + 1] = x
     return out
-
-
-def trajectory_mismatch(expected: np.ndarray, actual: np.ndarray, label: str) -> str | None:
-    """None if actual (T+1, N, 6) matches expected within FIELD_ATOL + GOLDEN_RTOL |expected|,
-    else a message naming the first bad step, car and field and the worst difference."""
-    from pia.dynamics._car import STATE_FIELDS
-
-    if expected.shape != actual.shape:
-        return f"{label}: shape {actual.shape} != golden {expected.shape}"
-    err = np.abs(actual - expected)
-    tol = np.asarray(FIELD_ATOL) + GOLDEN_RTOL * np.abs(expected)
-    bad = ~(err <= tol)  # NaN counts as bad
-    if not bad.any():
-        return None
-    t, car, f = (int(i) for i in np.argwhere(bad)[0])
-    worst = np.unravel_index(int(np.nanargmax(np.where(bad, err / tol, 0.0))), err.shape)
-    tw, cw, fw = (int(i) for i in worst)
-    return (
-        f"{label}: {int(bad.sum())} of {bad.size} values out of tolerance; first at step {t}, "
-        f"car {car}, {STATE_FIELDS[f]}: got {actual[t, car, f]!r}, golden "
-        f"{expected[t, car, f]!r} (|diff| {err[t, car, f]:.3g} > tol {tol[t, car, f]:.3g}); "
-        f"worst at step {tw}, car {cw}, {STATE_FIELDS[fw]}: |diff| {err[tw, cw, fw]:.3g}"
-    )

@@ -2,7 +2,7 @@
 
 Each scenario is a closed loop over a batch of cars (controller -> step -> telemetry ->
 automatic gearbox), so the ODE and the target simulator can be driven the same way
-(tests/test_target_physics.py, reference/golden_target.py, reference/sim_gap.py).
+(tests/test_target_physics.py, pia.golden.target, reference/sim_gap.py).
 """
 
 from __future__ import annotations
