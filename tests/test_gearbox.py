@@ -56,7 +56,7 @@ def test_upshift_point_is_past_the_wheel_force_crossover():
 
 
 def test_golden_acceleration_run_is_the_shift_rule_through_every_gear():
-    # the golden full-throttle run (reference/golden_ode.py) records the gear the rule chose
+    # the golden full-throttle run (pia.golden.ode) records the gear the rule chose
     path = Path(__file__).resolve().parents[1] / "golden" / "ode" / "ode" / "acceleration.npz"
     with np.load(path, allow_pickle=False) as z:
         states, controls = z["states"], z["controls"]

@@ -12,7 +12,7 @@ from pia.tdmpc2 import agent, planner
 from pia.tdmpc2 import world_model as wm
 from pia.tdmpc2.config import preset
 
-# The golden config and shapes (reference/golden_tdmpc2.py), so `plan` compiles once per session.
+# The golden config and shapes (pia.golden.tdmpc2), so `plan` compiles once per session.
 CFG = preset("tiny", num_tracks=3)
 OBS_DIM, ACT_DIM, E = 6, 2, 4
 TRACKS, SOURCES = [0, 1, 2, 1], [0, 1, 0, 1]
