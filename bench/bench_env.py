@@ -1,12 +1,20 @@
 """Benchmark: racing-env steps per second with full 125-channel observations.
 
-Steps `RacingVectorEnv` (gymnasium API, autoreset on) driven by the reference driver, so the
-cars stay on track and every step computes dynamics, gearbox, projection, 11 rays, 12
-curvatures, 4 wheel containment tests, reward, laps and the observation. Prints env-steps/s
-at batch 1, 64 and 1024, the share of one step spent in each part at batch 1024, and the
-ratio of the batch-1024 rate to the target (issue 4: >= 50k env-steps/s at batch 1024).
+Single car (issue 17): one car through `gymnasium.make("pia/Racing-v0")` against
+gymnasium's `Pendulum-v1` in the same run, blocks interleaved so both see the same machine
+load; only `env.step` is timed (the reference driver's actions and Pendulum's constant
+action are chosen outside the clock). Prints both rates and their ratio (target: within
+20x of Pendulum-v1).
+
+Batched: steps `RacingVectorEnv` (gymnasium API, autoreset on) driven by the reference
+driver, so the cars stay on track and every step computes dynamics, gearbox, projection, 11
+rays, 12 curvatures, 4 wheel containment tests, reward, laps and the observation. Prints
+env-steps/s at batch 1, 64 and 1024, the share of one step spent in each part at batch
+1024, and the ratio of the batch-1024 rate to the target (issue 4: >= 50k env-steps/s at
+batch 1024).
 
     python bench/bench_env.py [--track stadium] [--tracks-dir DIR] [--dynamics ode]
+                              [--seconds 2] [--single-only]
 """
 
 from __future__ import annotations
@@ -15,12 +23,51 @@ import argparse
 import platform
 import time
 
+import gymnasium
 import numpy as np
 
+import pia  # noqa: F401  (registers pia/Racing-v0)
 from pia.env.driver import ReferenceDriver
 from pia.env.vector import RacingVectorEnv
 
 TARGET_STEPS_PER_S = 50_000.0
+SINGLE_TARGET_RATIO = 20.0
+"""Issue 17: one car's gymnasium step within 20x of Pendulum-v1's, in the same run."""
+
+
+def _timed_steps(env, action_fn, seconds: float) -> float:
+    """Seconds per `env.step` over about `seconds` of stepping (the clock runs only inside
+    step; `action_fn()` and resets after an episode end are outside it)."""
+    spent, steps, t_end = 0.0, 0, time.perf_counter() + seconds
+    while time.perf_counter() < t_end:
+        a = action_fn()
+        t0 = time.perf_counter()
+        _, _, term, trunc, _ = env.step(a)
+        spent += time.perf_counter() - t0
+        steps += 1
+        if term or trunc:
+            env.reset()
+    return spent / steps
+
+
+def single_env_rates(track, dynamics, tracks_dir, seconds: float) -> tuple[float, float]:
+    """(racing, pendulum) env-steps/s: gymnasium.make("pia/Racing-v0") with one car and
+    full observations, and Pendulum-v1, best of 3 interleaved blocks each."""
+    racing = gymnasium.make("pia/Racing-v0", track=track, dynamics=dynamics, tracks_dir=tracks_dir)
+    core = racing.unwrapped.core
+    driver = ReferenceDriver(core.track)
+    racing.reset(seed=0)
+    pendulum = gymnasium.make("Pendulum-v1")
+    pendulum.reset(seed=0)
+    torque = np.zeros(1, dtype=np.float32)
+    for _ in range(5):  # warm-up: leave the start line, first calls of every kernel
+        racing.step(driver.act(core)[0])
+        pendulum.step(torque)
+    best_r = best_p = np.inf
+    for _ in range(3):
+        best_r = min(best_r, _timed_steps(racing, lambda: driver.act(core)[0], seconds / 6))
+        best_p = min(best_p, _timed_steps(pendulum, lambda: torque, seconds / 6))
+    return 1.0 / best_r, 1.0 / best_p
 
 
 def env_rate(env: RacingVectorEnv, driver: ReferenceDriver, seconds: float) -> float:
@@ -83,9 +130,17 @@ def main() -> None:
     ap.add_argument("--tracks-dir", default=None)
     ap.add_argument("--dynamics", default="ode")
     ap.add_argument("--seconds", type=float, default=2.0)
+    ap.add_argument("--single-only", action="store_true", help="only the single-car figures")
     args = ap.parse_args()
     print(f"# bench_env: track {args.track}, dynamics {args.dynamics}, "
           f"{platform.processor() or platform.machine()}, numpy {np.__version__}")  # fmt: skip
+    racing, pendulum = single_env_rates(args.track, args.dynamics, args.tracks_dir, args.seconds)
+    ratio = pendulum / racing
+    print(f"single car, gymnasium.make('pia/Racing-v0'): {racing:10,.0f} env-steps/s")
+    print(f"Pendulum-v1, same run:                      {pendulum:10,.0f} env-steps/s")
+    print(f"Pendulum-v1 / racing: {ratio:.1f}x (target <= {SINGLE_TARGET_RATIO:.0f}x)")
+    if args.single_only:
+        return
     rates = {}
     for n in (1, 64, 1024):
         env = RacingVectorEnv(n, track=args.track, dynamics=args.dynamics,

@@ -19,6 +19,7 @@ from pia.env import actions as act
 from pia.env.core import RacingCore
 from pia.env.speed_profile import reference_speed
 from pia.params import F3, CarParams
+from pia.track.curves import PeriodicInterp
 
 
 @dataclass(frozen=True)
@@ -67,10 +68,13 @@ class ReferenceDriver:
         ds = float(np.median(np.diff(self._s)))
         c = self.cfg
         self.v_ref_mps = reference_speed(rl.curvature_1pm, ds, c.mu, c.mu_brake, c.v_max_mps)
+        # np.interp(period=lap) of the line and the profile, tables built once (bit-identical)
+        self._line = PeriodicInterp(self._s, (self._xy[:, 0], self._xy[:, 1]), self._len)
+        self._profile = PeriodicInterp(self._s, (self.v_ref_mps,), self._len)
 
     def target_speed(self, raceline_s_m: np.ndarray) -> np.ndarray:
         """Speed profile (N,) at racing-line arclengths, m/s."""
-        return np.interp(raceline_s_m % self._len, self._s, self.v_ref_mps, period=self._len)
+        return self._profile(raceline_s_m % self._len)[0]
 
     def controls(self, core: RacingCore) -> np.ndarray:
         """Absolute commands (N, 3) [steer_wheel_deg, pedal, brake] in [-1, 1] units."""
@@ -79,8 +83,7 @@ class ReferenceDriver:
         v = tel.speed_mps  # (N,)
         look = c.lookahead_min_m + c.lookahead_time_s * v
         s_t = (st.raceline_s_m + look) % self._len
-        tx = np.interp(s_t, self._s, self._xy[:, 0], period=self._len)
-        ty = np.interp(s_t, self._s, self._xy[:, 1], period=self._len)
+        tx, ty = self._line(s_t)
         dx, dy = tx - tel.x_m, ty - tel.y_m
         cy, sy = np.cos(tel.yaw_rad), np.sin(tel.yaw_rad)
         lat = -sy * dx + cy * dy  # (N,) target offset to the left in the car frame

@@ -1,4 +1,10 @@
-"""`RacingEnv`: the single-car gymnasium environment, `RacingCore` with N = 1."""
+"""`RacingEnv`: the single-car gymnasium environment, a thin wrapper of the pure core
+(pia.env.core: `reset` / `step` over frozen `EnvParams` and an `EnvState`) with N = 1.
+
+The env holds a `RacingCore` (`env.core`: the params and the current state) and converts
+between gymnasium's API and the core's: the action (3,) -> (1, 3), the observation
+(1, 125) float64 -> (125,) float32, the info arrays -> a dict of Python scalars.
+"""
 
 from __future__ import annotations
 
@@ -15,7 +21,7 @@ from pia.dynamics.protocol import Dynamics
 from pia.dynamics.registry import make_dynamics
 from pia.env import actions as act
 from pia.env.config import EnvConfig
-from pia.env.core import RacingCore, ResetNeeded
+from pia.env.core import RacingCore, ResetNeeded, car_info
 from pia.env.observation import OBS_DIM
 
 DEFAULT_TRACK = "oval"
@@ -82,7 +88,8 @@ def make_core(
     **overrides: Any,
 ) -> RacingCore:
     """The batched core from the env's constructor arguments: `track` is a pia.track.Track
-    or a name for pia.track.load_track; `dynamics` a registry name or a Dynamics object."""
+    or a name for pia.track.load_track; `dynamics` a registry name or a Dynamics object
+    (the env's car is the dynamics' own `params`, pia.env.core.car_of)."""
     from pia.track import load_track
 
     cfg = make_config(config, **overrides)
@@ -185,15 +192,18 @@ class RacingEnv(gymnasium.Env):
         limit = time_limit_steps(self) or getattr(self.spec, "max_episode_steps", None)
         if limit is not None and limit != self.core.cfg.max_episode_steps:
             # gymnasium.make(max_episode_steps=...) (or a TimeLimit wrapper) sets the episode
-            # length: the core truncates at the same step and says 'time_limit'.
-            self.core.cfg = make_config(self.core.cfg, max_episode_steps=limit)
+            # length, and gymnasium tells only its wrapper, which the env meets first here:
+            # the env runs params with that limit from now on (new frozen params, the track
+            # tables shared), so the core truncates at the same step and says 'time_limit'.
+            self.core.params = self.core.params.with_config(max_episode_steps=limit)
         obs = self.core.reset()
         return obs[0].astype(np.float32), self._info()
 
     def step(self, action):
-        if self.core.state.tel is None:
+        state = self.core.state
+        if state.tel is None:
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
-        if self.core.state.reason[0] != 0:
+        if state.reason[0] != 0:
             raise ResetNeeded("the episode has ended: call env.reset() before env.step()")
         a = act.as_array(action)
         if a.shape != (3,):
@@ -202,7 +212,8 @@ class RacingEnv(gymnasium.Env):
         return obs[0].astype(np.float32), float(r[0]), bool(term[0]), bool(trunc[0]), self._info()
 
     def _info(self) -> dict:
-        return {**self.core.info(0), **self.extra_info}
+        """Car 0's info from the last reset or step (pia.env.core.car_info) + extra_info."""
+        return {**car_info(self.core.last_info, 0), **self.extra_info}
 
     def render(self):
         if self.render_mode != "rgb_array":

@@ -141,7 +141,7 @@ def render_topdown(
         canvas.fill(layers.raceline, RACELINE)
     if tel is not None:
         cars = np.arange(core.n) if car is None else np.array([car])
-        p, tw = core.params, core.cfg.track_width_m
+        p, tw = core.car, core.cfg.track_width_m
         scale = max(1.0, MIN_CAR_PX / (view.px_per_m * (p.lf_m + p.lr_m + 1.8)))
         body, tyres = car_polygons(
             tel.x_m[cars], tel.y_m[cars], tel.yaw_rad[cars], p.lf_m, p.lr_m, tw, scale

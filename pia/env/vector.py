@@ -1,6 +1,8 @@
 """`RacingVectorEnv`: N cars in one `RacingCore`, gymnasium's VectorEnv API with autoreset.
 
-Car i behaves exactly as a `RacingEnv` reset with seed + i (gymnasium's seeding of vector
+A thin wrapper of the pure core (pia.env.core `reset` / `step` over one `EnvParams` and
+`EnvState` of N cars): autoreset is a partial `reset(params, state, cars)`. Car i behaves
+exactly as a `RacingEnv` reset with seed + i (gymnasium's seeding of vector
 sub-environments): both are the same core code, so the numbers are identical.
 """
 
@@ -28,8 +30,8 @@ class RacingVectorEnv(VectorEnv):
     observation, reward 0, and ignores that car's action) or 'SameStep' (reset at once; the
     last observation and info are in infos['final_obs'] / infos['final_info'])).
 
-    infos: the arrays of `RacingCore.batch_info` (lap_times_s is (N, 128), NaN-padded), with
-    gymnasium's '_key' masks, plus `extra_info`.
+    infos: the arrays of pia.env.core.info (copies; lap_times_s is (N, 128), NaN-padded),
+    with gymnasium's '_key' masks, plus `extra_info`.
     """
 
     def __init__(
@@ -116,7 +118,8 @@ class RacingVectorEnv(VectorEnv):
         return obs.astype(np.float32), r, term, trunc, infos
 
     def _infos(self) -> dict[str, np.ndarray]:
-        infos: dict[str, Any] = self.core.batch_info()
+        """Copies of the info arrays of the core's last reset or step, with masks."""
+        infos: dict[str, Any] = {k: np.array(v) for k, v in self.core.last_info.items()}
         for k, v in self.extra_info.items():
             infos[k] = np.full(self.num_envs, v)
         for k in list(infos):

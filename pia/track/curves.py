@@ -20,6 +20,30 @@ def wrap_angle(angle_rad: np.ndarray) -> np.ndarray:
     return (angle_rad + np.pi) % (2.0 * np.pi) - np.pi
 
 
+class PeriodicInterp:
+    """`np.interp(x, xp, fp, period=period)` for several fp over one xp, the table built
+    once: with `period`, numpy sorts xp mod period and wraps one node onto each end on
+    every call (~0.1 ms for a 4000-node lap); this does that here, once, and each call is
+    numpy's own step (x mod period, then the plain interp), so the values are the same,
+    bit for bit."""
+
+    def __init__(self, xp: np.ndarray, fps: tuple[np.ndarray, ...], period: float):
+        self.period = abs(float(period))
+        xp = np.asarray(xp, dtype=np.float64) % self.period
+        order = np.argsort(xp)
+        xp = xp[order]
+        self.xp = np.concatenate((xp[-1:] - self.period, xp, xp[0:1] + self.period))
+        self.fps = tuple(
+            np.concatenate((f[order][-1:], f[order], f[order][0:1]))
+            for f in (np.asarray(f) for f in fps)
+        )
+
+    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The interpolated values of every fp at x (...,), in the order given."""
+        x = np.asarray(x, dtype=np.float64) % self.period
+        return tuple(np.interp(x, self.xp, fp) for fp in self.fps)
+
+
 def periodic_spline_second_derivatives(y: np.ndarray) -> np.ndarray:
     """Second derivatives of the periodic cubic spline through y (M, D) at unit knot spacing.
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from pia.track import kernels, validate
 from pia.track.corridor import Corridor
-from pia.track.curves import ClosedCurve
+from pia.track.curves import ClosedCurve, PeriodicInterp
 from pia.track.raceline import RacelineConfig, min_curvature_line
 from pia.track.raster import ClearanceGrid
 
@@ -208,13 +208,15 @@ class Track:
         )
 
     # -- queries -------------------------------------------------------------------------
+    @cached_property
+    def _widths_interp(self) -> PeriodicInterp:
+        return PeriodicInterp(self.s_m, (self.width_left_m, self.width_right_m), self.length_m)
+
     def widths_at(self, s_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(left, right) border distances at centerline arclength s (...,)."""
-        per = self.length_m
-        return (
-            np.interp(s_m, self.s_m, self.width_left_m, period=per),
-            np.interp(s_m, self.s_m, self.width_right_m, period=per),
-        )
+        """(left, right) border distances at centerline arclength s (...,): np.interp with
+        period = the lap length (the table built once, curves.PeriodicInterp)."""
+        wl, wr = self._widths_interp(s_m)
+        return wl, wr
 
     def heading_at(self, s_m: np.ndarray) -> np.ndarray:
         """(N,) direction of travel of the centerline at arclength s, radians."""
