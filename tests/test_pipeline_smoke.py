@@ -83,7 +83,8 @@ def test_smoke_pipeline_end_to_end_and_resume(tmp_path, interrupt):
         assert "train/wm_loss" in keys and not any(k.count("/") > 1 for k in keys), keys
     # issue 14's diagnostics: probes at every pretraining log line and after each episode's
     # updates, prior saturation in the update metrics, the resolved agent config on disk
-    probe_keys = {"probe/rest_q_straight", "probe/rest_straight_margin", "probe/data_q_spread"}
+    probe_keys = {"probe/rest_q_straight", "probe/rest_straight_margin", "probe/data_q_spread",
+                  "probe/data_dyn_r2", "probe/data_dyn_mse"}  # fmt: skip
     for line in _lines(run_dir, "pretrain"):
         assert probe_keys <= set(line), line
     assert any(probe_keys <= set(line) for line in _lines(run_dir, "finetune"))

@@ -166,3 +166,20 @@ def test_probe_metrics_match_a_direct_evaluation():
     margin = (q[:, 1] - np.maximum(q[:, 0], q[:, 2])).mean()
     assert m["probe/rest_straight_margin"] == pytest.approx(margin, abs=1e-5)
     assert 0.0 <= m["probe/rest_prior_steer_abs"] <= 1.0
+
+
+def test_dynamics_probe_is_one_minus_the_error_ratio_to_standing_still():
+    params = wm.init(jax.random.PRNGKey(8), CFG, OBS_DIM, ACT_DIM)
+    rng = np.random.default_rng(3)
+    obs, nxt = (rng.normal(size=(6, OBS_DIM)).astype(np.float32) for _ in range(2))
+    act = rng.uniform(-1, 1, (6, ACT_DIM)).astype(np.float32)
+    ids = np.zeros(6, np.int32)
+    m = probe.dynamics_metrics(params, CFG, "data", obs, act, nxt, ids, ids)
+    task = wm.task_vector(CFG, ids, ids)
+    z, zn = wm.encode(params, CFG, obs, task), wm.encode(params, CFG, nxt, task)
+    model = float(np.mean((np.asarray(wm.next(params, CFG, z, act, task)) - np.asarray(zn)) ** 2))
+    still = float(np.mean((np.asarray(z) - np.asarray(zn)) ** 2))
+    assert m["probe/data_dyn_mse"] == pytest.approx(model, rel=1e-5)
+    assert m["probe/data_dyn_r2"] == pytest.approx(1 - model / still, rel=1e-4, abs=1e-6)
+    same = probe.dynamics_metrics(params, CFG, "data", obs, act, obs, ids, ids)  # o' = o
+    assert same["probe/data_dyn_r2"] < 0  # any model error is worse than 'nothing moves'

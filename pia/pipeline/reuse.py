@@ -132,7 +132,8 @@ def _refusal(run: RunDir, cfg: RunConfig, src_root: Path) -> str:
 
 def _copy_pretrain_lines(src: RunDir, run: RunDir, origin: str) -> None:
     """SOURCE's stage B metric lines of this method, marked with their origin; the probes
-    of the standing start (`probe/rest*`) are of SOURCE's finetuning track, so they go."""
+    of the standing start and of the finetuning track's transitions (`probe/rest*`,
+    `probe/task*`) are of SOURCE's finetuning track, so they go."""
     if not src.metrics_path.exists():
         return
     out = []
@@ -143,7 +144,7 @@ def _copy_pretrain_lines(src: RunDir, run: RunDir, origin: str) -> None:
             continue  # a torn last line of a crashed writer
         if rec.get("stage") != "pretrain" or rec.get("method") != run.method:
             continue
-        rec = {k: v for k, v in rec.items() if not k.startswith("probe/rest")}
+        rec = {k: v for k, v in rec.items() if not k.startswith(("probe/rest", "probe/task"))}
         out.append(json.dumps({**rec, "reused_from": origin}))
     run.root.mkdir(parents=True, exist_ok=True)
     with open(run.metrics_path, "a") as f:

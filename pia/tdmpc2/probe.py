@@ -1,11 +1,16 @@
-"""Probe diagnostics: does the learned Q rank actions, and is the policy prior saturated?
+"""Probe diagnostics: does the learned Q rank actions, is the policy prior saturated, and
+does the latent model predict the motion?
 
 A run that fails from the standing start typically has a Q that ignores its first action
 (every steering delta valued alike, or full lock above straight) under a prior that drives
 bang-bang. These probes make that visible in metrics.jsonl while training runs: at a fixed set
 of states (e.g. rest in the grid slot, states drawn once from the offline data) they evaluate
 Q for three first actions, steering delta -1 / 0 / +1 with the throttle pressed and the brake
-released, and the prior's deterministic action there.
+released, and the prior's deterministic action there. `dynamics_metrics` measures, on fixed
+data transitions, whether the latent dynamics d(z_t, a_t) predict the next encoding
+h(o_{t+1}) better than "nothing moves" (z_{t+1} = z_t). Measured on the CPU racing runs'
+pretrained models (reference/pipeline.md, "The latent model's one-step error"), it is low
+throughout (R^2 -0.2 to 0.7) and does not by itself predict which model drives from rest.
 """
 
 from __future__ import annotations
@@ -61,3 +66,30 @@ def probe_metrics(params: dict, cfg: TDMPC2Config, name: str, obs, track_id, sou
     out[f"probe/{name}_straight_margin"] = float((q[:, 1] - np.maximum(q[:, 0], q[:, 2])).mean())
     out[f"probe/{name}_prior_steer_abs"] = float(np.abs(prior[:, 0]).mean())
     return out
+
+
+def _dynamics_errors(params, cfg, obs, action, next_obs, task):
+    z = wm.encode(params, cfg, obs, task)
+    z_next = wm.encode(params, cfg, next_obs, task)
+    pred = wm.next(params, cfg, z, action, task)
+    return jnp.mean((pred - z_next) ** 2, axis=-1), jnp.mean((z - z_next) ** 2, axis=-1)
+
+
+dynamics_errors = jax.jit(_dynamics_errors, static_argnames="cfg")
+
+
+def dynamics_metrics(
+    params: dict, cfg: TDMPC2Config, name: str, obs, action, next_obs, track_id, source_id
+) -> dict:
+    """Namespaced floats for transitions obs (S, D), action (S, A), next_obs (S, D), ids (S,):
+
+    probe/<name>_dyn_mse: mean squared error of the one-step latent prediction,
+    mean_s,l (d(z, a) - h(o'))^2 (the consistency loss of one step, unweighted);
+    probe/<name>_dyn_r2: 1 - dyn_mse / the same error of predicting z' = z; 1 is a perfect
+    model, 0 one no better than standing still, < 0 worse.
+    """
+    task = wm.task_vector(cfg, jnp.asarray(track_id, jnp.int32), jnp.asarray(source_id, jnp.int32))
+    f32 = (jnp.asarray(x, jnp.float32) for x in (obs, action, next_obs))
+    model, still = (np.asarray(e, np.float64) for e in dynamics_errors(params, cfg, *f32, task))
+    mse, base = float(model.mean()), float(still.mean())
+    return {f"probe/{name}_dyn_mse": mse, f"probe/{name}_dyn_r2": 1.0 - mse / max(base, 1e-30)}
