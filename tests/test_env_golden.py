@@ -107,7 +107,8 @@ def test_sidecars_carry_the_case_and_a_plausible_review():
     for case in ge.CASES:
         meta, stored = golden.load(case.path)
         assert meta["case"]["env_seed"] == ge.ENV_SEED and "action_seed" in meta["case"]
-        assert meta["inputs"] == ["actions"]
+        # the random cases also store their starts (tests/test_golden_env_starts.py)
+        assert meta["inputs"] == ["actions", *(ge.START_ARRAYS if case.start == "random" else ())]
         review = meta["case"]["review"]
         assert review["finite"]
         assert min(review["max_episode_distance_m"]) > 10.0, "a car did not move"

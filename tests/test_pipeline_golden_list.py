@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_every_golden_set_has_a_generator_a_folder_tests_and_docs(capsys):
-    assert list(golden.SETS) == ["track", "ode", "target", "env", "tdmpc2", "fowm", "iql"]
+    assert list(golden.SETS) == ["track", "ode", "target", "env", "tdmpc2", "fowm", "iql", "sac"]
     readme = (ROOT / "golden" / "README.md").read_text()
     porting = (ROOT / "reference" / "porting.md").read_text()
     for name, s in golden.SETS.items():

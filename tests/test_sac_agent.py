@@ -37,11 +37,11 @@ def test_one_update_lowers_the_critic_loss_on_its_batch():
     state = agent.init(jax.random.PRNGKey(0), CFG, OBS, ACT)
     batch = _batch()
     new, metrics = agent.update(state, CFG, batch)
-    # Rebuild the step-3 target exactly as the update did (same key split, updated policy
-    # and alpha, the pre-update target networks).
-    _, _, k_next = jax.random.split(state.key, 3)
+    # Rebuild the step-3 target exactly as the update did (the noise it draws from the key,
+    # updated policy and alpha, the pre-update target networks).
+    noise = agent.draw_update_noise(state.key, B, ACT)
     target = agent.q_target(
-        new.policy_params, state.target_q_params, new.log_alpha, batch, k_next, CFG
+        new.policy_params, state.target_q_params, new.log_alpha, batch, noise.next_eps, CFG
     )
     before, _ = agent.q_loss(state.q_params, batch["obs"], batch["action"], target)
     after, _ = agent.q_loss(new.q_params, batch["obs"], batch["action"], target)

@@ -92,12 +92,14 @@ SETS: dict[str, GoldenSet] = {
         ),
         GoldenSet(
             "env",
-            "RacingVectorEnv rollouts on golden tracks: observations, rewards, flags, infos",
-            ("tests/test_env_golden.py",),
+            "RacingVectorEnv rollouts on golden tracks: observations, rewards, flags, infos "
+            "(and the random cases' starts)",
+            ("tests/test_env_golden.py", "tests/test_golden_env_starts.py"),
         ),
         GoldenSet(
             "tdmpc2",
-            "TD-MPC2 parameters; encode, next, reward, Q, pi and plan with stored noise",
+            "TD-MPC2 parameters; encode, next, reward, Q, pi, plan and one update with "
+            "stored noise",
             ("tests/test_agent_golden.py",),
         ),
         GoldenSet(
@@ -108,6 +110,12 @@ SETS: dict[str, GoldenSet] = {
         GoldenSet(
             "iql",
             "IQL state; V, Q, actor outputs, a sample from stored noise, one update",
+            ("tests/test_agent_golden.py",),
+        ),
+        GoldenSet(
+            "sac",
+            "SAC state; policy, Q outputs, an action from stored noise, one update with its "
+            "noise stored",
             ("tests/test_agent_golden.py",),
         ),
     )

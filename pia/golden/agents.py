@@ -1,5 +1,5 @@
-"""How the learning agents' golden files are made, the same way for tdmpc2, fowm and iql
-(pia.golden.<agent>):
+"""How the learning agents' golden files are made, the same way for tdmpc2, fowm, iql
+and sac (pia.golden.<agent>):
 
     golden/<agent>/params.npz    the seeded state (or world-model parameters), one array per
                                  pytree leaf under pia.checkpoint's key names, so

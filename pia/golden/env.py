@@ -14,6 +14,10 @@ track, so every case holds a crash and its autoreset; with max_episode_steps = 1
 cars are truncated and restarted. A check replays the stored actions open loop and compares
 observations (T+1, N, 125) float32, rewards, terminated/truncated and the infos of every step
 (the last row is the final info) within the per-quantity tolerances below.
+
+The `random` cases also store, as inputs, every start the env drew from its generators
+(`start_*`, one row per reset in obs-row order: the first reset and each autoreset; see
+`start_draws`), so a port without NumPy's PCG64 places its cars from them instead of drawing.
 """
 
 from __future__ import annotations
@@ -56,6 +60,14 @@ FINITE = ("actions", "obs", "reward", "info_distance_m", "info_progress_m", "inf
 """Arrays that must hold no NaN/inf (best_lap_s and lap times are NaN before a lap)."""
 
 
+START_ARRAYS = (
+    "start_row", "start_car", "start_u", "start_raceline_s_m", "start_xy_m", "start_yaw_rad",
+    "start_speed_mps",
+)  # fmt: skip
+"""The starts of a `random` case (inputs), one row per reset: obs row and car of the reset
+observation, the two uniforms drawn, and the pose and speed the env made of them."""
+
+
 def obs_groups() -> dict[str, list[int]]:
     """Observation channels by tolerance group: rays, discrete (gear, out-of-track flag),
     and the rest (dynamics, gap, curvature)."""
@@ -69,6 +81,16 @@ def obs_groups() -> dict[str, list[int]]:
     return {"obs:dynamics": rest, "obs:rays": rays, "obs:discrete": discrete}
 
 
+STARTS_NOTE = (
+    "start_* (inputs): every start the env drew, one row per reset sorted by (start_row, "
+    "start_car): the first reset (row 0) and each NextStep autoreset (the row whose "
+    "info_episode_steps is 0). Car i's generator is numpy default_rng(env_seed + i); each of "
+    "its resets draws u = random(2) (start_u); the car starts on the racing line at "
+    "start_raceline_s_m = u[0] x raceline length (start_xy_m, heading start_yaw_rad) at "
+    "start_speed_mps = (lo + (hi - lo) u[1]) x reference speed, in the start gear for that "
+    "speed, off the start line (its first crossing starts lap timing). A port without PCG64 "
+    "resets car start_car[j] at obs row start_row[j] to that pose and speed"
+)
 _EXACT = "a decision (termination, autoreset, lap, gearbox, wheel test): equal or wrong"
 _SUMS = "float64 sums over <= 150 steps of values good to ~1e-9 (a 1e-7 m nudge moves them ~1e-7)"
 
@@ -211,6 +233,48 @@ def rollout(
     return arrays
 
 
+def _generator_copy(gen: np.random.Generator) -> np.random.Generator:
+    """A generator at `gen`'s state (drawing from it leaves `gen` as it is)."""
+    copy = np.random.Generator(np.random.PCG64())
+    copy.bit_generator.state = gen.bit_generator.state
+    return copy
+
+
+def start_draws(case: Case, arrays: dict, seed: int = ENV_SEED) -> dict[str, np.ndarray]:
+    """The starts of a rollout (`START_ARRAYS`; empty for a `line` case, which draws
+    nothing): one row per reset, sorted by obs row then car. The resets are the rows whose
+    info_episode_steps is 0 (row 0 and each NextStep autoreset); car i's k-th reset is its
+    k-th draw. The draws are redone on a fresh env of the case seeded as `rollout` seeds it
+    (car i: default_rng(seed + i)): the two uniforms u read from a copy of the car's
+    generator, then the env's own `core.start_poses([i])` turns them into the pose."""
+    if case.start != "random":
+        return {}
+    rows, cars = np.nonzero(np.asarray(arrays["info_episode_steps"]) == 0)
+    order = np.lexsort((cars, rows))
+    rows, cars = rows[order].astype(np.int64), cars[order].astype(np.int64)
+    core = make_env(case).core
+    core.seed([seed + i for i in range(NUM_CARS)])
+    u, xy, yaw, speed = [], [], [], []
+    for car in cars:
+        u.append(_generator_copy(core.rngs[car]).random(2))
+        car_xy, car_yaw, car_speed, on_line = core.start_poses(np.array([car]))
+        if on_line[0]:
+            raise RuntimeError(f"{case.name}: a random start on the line (car {car})")
+        xy.append(np.asarray(car_xy, np.float64)[0])
+        yaw.append(np.asarray(car_yaw, np.float64)[0])
+        speed.append(np.asarray(car_speed, np.float64)[0])
+    u = np.asarray(u, np.float64).reshape(-1, 2)
+    return {
+        "start_row": rows,
+        "start_car": cars,
+        "start_u": u,
+        "start_raceline_s_m": u[:, 0] * float(core.track.raceline.length_m),
+        "start_xy_m": np.asarray(xy, np.float64).reshape(-1, 2),
+        "start_yaw_rad": np.asarray(yaw, np.float64),
+        "start_speed_mps": np.asarray(speed, np.float64),
+    }
+
+
 def replay(case: Case, golden: dict, seed: int = ENV_SEED, on_reset=None) -> dict:
     """The case rerun open loop on the stored actions."""
     return rollout(case, golden["actions"], seed=seed, on_reset=on_reset)
@@ -269,6 +333,31 @@ def array_info() -> dict[str, dict]:
             "unit": "s, NaN-padded: the last step's info lap_times_s",
             "axes": ["car", "lap"],
         },
+        "start_row": {
+            "unit": "obs row of the reset observation (0, or an autoreset row)",
+            "axes": ["reset"],
+        },
+        "start_car": {"unit": "car", "axes": ["reset"]},
+        "start_u": {
+            "unit": "uniforms in [0, 1): the car generator's next random(2)",
+            "axes": ["reset", "draw"],
+            "labels": {"draw": ["raceline_fraction", "speed_fraction"]},
+        },
+        "start_raceline_s_m": {
+            "unit": "m, racing-line arclength = u[0] x raceline length",
+            "axes": ["reset"],
+        },
+        "start_xy_m": {
+            "unit": "m, world position of the CoG (on the racing line)",
+            "axes": ["reset", "coordinate"],
+            "labels": {"coordinate": ["x", "y"]},
+        },
+        "start_yaw_rad": {"unit": "rad, the racing line's heading there", "axes": ["reset"]},
+        "start_speed_mps": {
+            "unit": "m/s, (lo + (hi - lo) u[1]) x the reference speed at start_raceline_s_m "
+            "(env_config.random_start_speed_frac = [lo, hi]); vx = speed, vy = r = 0",
+            "axes": ["reset"],
+        },
     }
     units = {
         "reason": "'', 'crash', 'low_speed' or 'time_limit'",
@@ -298,6 +387,8 @@ def build() -> list[GoldenFile]:
     files = []
     for case in CASES:
         arrays = rollout(case)
+        starts = start_draws(case, arrays)
+        arrays.update(starts)
         core = make_env(case).core
         files.append(
             GoldenFile(
@@ -309,7 +400,7 @@ def build() -> list[GoldenFile]:
                     "flags and infos of every step"
                 ),
                 arrays=arrays,
-                inputs=("actions",),
+                inputs=("actions", *starts),
                 tolerances=tolerances(),
                 case={
                     "name": case.name,
@@ -328,6 +419,7 @@ def build() -> list[GoldenFile]:
                     "autoreset_mode": "NextStep",
                     "env_seed": ENV_SEED,
                     "env_seed_rule": "reset(seed=env_seed) once; car i uses env_seed + i",
+                    **({"starts": STARTS_NOTE} if starts else {}),
                     "action_seed": ACTION_SEED + case.index,
                     "actions": "stored input; generated as clip(ReferenceDriver(track).act("
                     "core) + noise_std[i] * N(0, 1), -1, 1) with numpy default_rng("

@@ -1,23 +1,32 @@
-"""Golden set `tdmpc2`: the world model's outputs and one full MPPI plan.
+"""Golden set `tdmpc2`: the world model's outputs, one full MPPI plan and one update.
 
 With the `tiny` preset (3 tracks) and seed 0:
 - golden/tdmpc2/params.npz: the initial world-model parameters with the reward and Q output
   layers re-drawn (they are zero at init, which would make the goldens trivial);
 - golden/tdmpc2/outputs.npz: fixed inputs, among them *every random number* of the sampled
-  pi and of the plan call as arrays (`pi_eps`; `noise_*`: the planner.PlanNoise fields per
-  environment), so a port in another framework reproduces them without JAX's PRNG; and the
-  outputs of encode, next, reward (logits and decoded), Q (all heads, logits and decoded),
-  pi (deterministic and sampled) and plan (action, mean, std, value).
+  pi, of the plan call and of the update as arrays (`pi_eps`; `noise_*`: the
+  planner.PlanNoise fields per environment; `update_noise_*`: the agent.UpdateNoise fields),
+  so a port in another framework reproduces them without JAX's PRNG; and the outputs of
+  encode, next, reward (logits and decoded), Q (all heads, logits and decoded), pi
+  (deterministic and sampled), plan (action, mean, std, value) and one
+  `agent.update_with_noise` on a stored batch (losses, statistics, the updated parameters
+  and target Qs) from the fresh training state of params.npz (`agent.initial_state`: target
+  Qs = the Qs, Adam moments and counts 0, value scale S = 1).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from pia.golden.agents import AgentGolden, files, tol
+from pia.golden.agents import AgentGolden, files, flat, tol
+from pia.golden.compare import tolerance
 from pia.tdmpc2.config import TDMPC2Config as CONFIG
 
 SEED, OBS_DIM, ACT_DIM, BATCH = 0, 6, 2, 4
+UPDATE_KEY_SEED = SEED + 4
+"""The update's state key is PRNGKey(UPDATE_KEY_SEED) (its noise is stored; a port ignores it)."""
+BATCH_SEED = (SEED, 7)
+"""numpy default_rng seed of the update batch (its own generator: the older inputs stay)."""
 _PLAN = (
     "deterministic for the stored noise; top-k and Gumbel argmax may flip under last-bit "
     "changes (XLA version), so a failure here alone points to reassociation"
@@ -36,7 +45,38 @@ TOLERANCES = {
     "plan_mean": tol(1e-5, "action in [-1, 1]", _PLAN),
     "plan_std": tol(1e-5, "action in [-1, 1]", _PLAN),
     "plan_value": tol(1e-4, "return", "sum over the horizon; " + _PLAN),
+    "update_losses": tolerance(
+        1e-5,
+        1e-5,
+        "loss (nat for the CE terms)",
+        "float32 forward of the whole update, batch means; measured: 1e-7 relative noise on "
+        "the batch moves them <= 1e-6",
+    ),
+    "update_stats": tolerance(
+        1e-5,
+        1e-4,
+        "as named in case.note",
+        "batch means and the gradients' global norms, float32; measured: 1e-7 relative noise "
+        "on the batch moves them <= 1.5e-5 (the grad norms)",
+    ),
+    "update_params": tol(
+        2e-5,
+        "weight",
+        "one clipped Adam step from zero moments moves each weight by lr g / (|g| + 1e-8) "
+        "(lr = 3e-4): insensitive to g unless |g| is near 1e-8, where a last-bit change of g "
+        "moves it much more; measured: 1e-7 relative noise on the batch moves the weights "
+        "<= 2e-6. A few weights off by less than 2 lr = 6e-4 while the losses pass point to "
+        "a near-zero gradient, not a wrong update",
+    ),
+    "update_target_q": tol(
+        1e-6, "weight", "Polyak step tau = 0.01 towards the updated Qs (measured <= 2e-9)"
+    ),
 }
+LOSS_KEYS = ("consistency_loss", "reward_loss", "value_loss", "wm_loss", "pi_loss")
+STAT_KEYS = (
+    "td_target_mean", "pi_q_mean", "value_scale", "pi_entropy", "wm_grad_norm", "pi_grad_norm",
+)  # fmt: skip
+"""The order of update_losses and update_stats (agent.update's train/<key> metrics)."""
 
 
 def golden_config() -> CONFIG:
@@ -56,6 +96,42 @@ def golden_state(cfg: CONFIG) -> dict:
     params["reward"][-1]["w"] = 0.5 * jax.random.normal(k_r, params["reward"][-1]["w"].shape)
     params["q"][-1]["w"] = 0.5 * jax.random.normal(k_q, params["q"][-1]["w"].shape)
     return params
+
+
+def update_state(params: dict, cfg: CONFIG):
+    """The fresh training state the update golden starts from (agent.initial_state)."""
+    import jax
+
+    from pia.tdmpc2 import agent
+
+    return agent.initial_state(params, cfg, jax.random.PRNGKey(UPDATE_KEY_SEED))
+
+
+def _update_inputs(cfg: CONFIG) -> dict[str, np.ndarray]:
+    """A batch of sequences (batch-major, as agent.update takes it) and the UpdateNoise the
+    update draws from its state key, as arrays."""
+    import jax
+
+    from pia.tdmpc2 import agent
+
+    rng = np.random.default_rng(BATCH_SEED)
+    H, B = cfg.horizon, cfg.batch_size
+    term = np.zeros((B, H), np.float32)
+    term[::3, -1] = 1.0  # a crash at the end of every third window ends its bootstrap
+    key = jax.random.PRNGKey(UPDATE_KEY_SEED)
+    noise = agent.draw_update_noise(key, cfg, B, ACT_DIM)
+    return {
+        "batch_obs": rng.normal(size=(B, H + 1, OBS_DIM)).astype(np.float32),
+        "batch_action": rng.uniform(-1, 1, (B, H, ACT_DIM)).astype(np.float32),
+        "batch_reward": rng.normal(size=(B, H)).astype(np.float32),
+        "batch_terminated": term,
+        "batch_track_id": (np.arange(B) % cfg.num_tracks).astype(np.int32),
+        "batch_source_id": (np.arange(B) // 2 % cfg.num_sources).astype(np.int32),
+        **{
+            f"update_noise_{k}": np.asarray(v)
+            for k, v in zip(agent.UpdateNoise._fields, noise, strict=True)
+        },
+    }
 
 
 def _plan_noise(cfg: CONFIG):
@@ -88,14 +164,16 @@ def golden_inputs(cfg: CONFIG) -> dict[str, np.ndarray]:
             f"noise_{k}": np.asarray(v)
             for k, v in zip(planner.PlanNoise._fields, noise, strict=True)
         },
+        **_update_inputs(cfg),
     }
 
 
 def compute_outputs(params: dict, cfg: CONFIG, x: dict) -> dict[str, np.ndarray]:
     """Everything the goldens record, from parameters and inputs (also used by the test)."""
+    import jax
     import jax.numpy as jnp
 
-    from pia.tdmpc2 import planner
+    from pia.tdmpc2 import agent, planner
     from pia.tdmpc2 import world_model as wm
 
     task = wm.task_vector(cfg, jnp.asarray(x["track_id"]), jnp.asarray(x["source_id"]))
@@ -109,6 +187,10 @@ def compute_outputs(params: dict, cfg: CONFIG, x: dict) -> dict[str, np.ndarray]
     out = planner.plan_with_noise(
         params, cfg, x["obs"], task, x["prev_mean"], x["is_first"], jnp.float32(1.0), noise
     )
+    batch = {k[6:]: v for k, v in x.items() if k.startswith("batch_")}
+    update_noise = agent.UpdateNoise(*(x[f"update_noise_{k}"] for k in agent.UpdateNoise._fields))
+    state = update_state(jax.tree_util.tree_map(jnp.copy, params), cfg)  # donated
+    new, m = agent.update_with_noise(state, cfg, batch, update_noise)
     values = {
         "z": z,
         "z_next": z_next,
@@ -123,6 +205,10 @@ def compute_outputs(params: dict, cfg: CONFIG, x: dict) -> dict[str, np.ndarray]
         "plan_mean": out.mean,
         "plan_std": out.std,
         "plan_value": out.value,
+        "update_losses": jnp.stack([m[f"train/{k}"] for k in LOSS_KEYS]),
+        "update_stats": jnp.stack([m[f"train/{k}"] for k in STAT_KEYS]),
+        "update_params": flat(new.params),
+        "update_target_q": flat(new.target_q),
     }
     return {k: np.asarray(v) for k, v in values.items()}
 
@@ -143,7 +229,14 @@ def build():
             obs_dim=OBS_DIM,
             act_dim=ACT_DIM,
             what="TD-MPC2 (tiny, 3 tracks) world-model outputs (encode, next, reward, Q, pi "
-            "with stored noise) and one 4-env MPPI plan with all its noise stored "
-            "(noise_*: the planner.PlanNoise fields).",
+            "with stored noise), one 4-env MPPI plan with all its noise stored (noise_*: the "
+            "planner.PlanNoise fields) and one update on a stored batch with all its noise "
+            "stored (update_noise_*: the agent.UpdateNoise fields).",
+            note="update: from agent.initial_state(params.npz) (target Qs = the Qs, Adam "
+            "moments and counts 0, value scale S = 1), batch_* batch-major as agent.update "
+            "takes it; update_losses in the order " + ", ".join(LOSS_KEYS) + "; update_stats "
+            "in the order " + ", ".join(STAT_KEYS) + "; update_params and update_target_q "
+            "flattened in pytree-leaf order (the key order of params.npz, q/ for the target); "
+            "noise_* are the PlanNoise fields",
         ),
     )

@@ -8,6 +8,14 @@ Batches carry the n-step return and its bootstrap factor, so the update knows no
     y = R + discount * [min_j Q'_j(s', a') - alpha log pi(a'|s')],  a' ~ pi(.|s')
 
 with discount = gamma^m (1 - terminated) assembled by `pia.sac.nstep`.
+
+Randomness as arrays (golden/sac/, reference/porting.md): `act_with_noise` and
+`update_with_noise` take their N(0, 1) draws as arrays (`UpdateNoise`); `act` and `update`
+draw exactly those from their key (`draw_update_noise`) and run the same code on them. `act`
+and `update` draw inside their own XLA programs as before (their numbers are unchanged); the
+noise-given programs round differently in the last bits, so the two paths agree to float32
+rounding (measured <= 1.5e-8 in the weights over 5 steps; tests/test_sac_noise.py holds
+1e-6), the next key exactly.
 """
 
 from __future__ import annotations
@@ -25,6 +33,26 @@ from pia.sac.config import SACConfig
 BATCH_KEYS = ("obs", "action", "reward", "next_obs", "discount")
 """Fields of a training batch: obs (B, O), action (B, A) in [-1, 1], reward (B,) the n-step
 discounted return, next_obs (B, O) the state n steps on, discount (B,) the bootstrap factor."""
+
+
+class UpdateNoise(NamedTuple):
+    """Every random number of one update: the reparameterisation noise of its two policy
+    samples, N(0, 1) each."""
+
+    pi_eps: jax.Array
+    """(B, A) float32: a~ ~ pi(.|s) of the policy loss (and of the temperature loss)."""
+    next_eps: jax.Array
+    """(B, A) float32: a' ~ pi(.|s') of the Q target (the updated policy)."""
+
+
+def draw_update_noise(key: jax.Array, batch_size: int, act_dim: int) -> UpdateNoise:
+    """The noise `update` draws from the state key `key` (split in 3: the next state key,
+    then pi_eps, next_eps)."""
+    _, k_pi, k_next = jax.random.split(key, 3)
+    shape = (batch_size, act_dim)
+    return UpdateNoise(
+        jax.random.normal(k_pi, shape, jnp.float32), jax.random.normal(k_next, shape, jnp.float32)
+    )
 
 
 class SACState(NamedTuple):
@@ -81,14 +109,25 @@ def act(
     return squashed_gaussian.sample(key, mu, log_std, cfg.log_prob_eps)[0]
 
 
-def _policy_sample(params, obs, key, cfg: SACConfig):
+@partial(jax.jit, static_argnames=("cfg",))
+def act_with_noise(
+    policy_params: networks.MLPParams, obs: jax.Array, noise: jax.Array, cfg: SACConfig
+) -> jax.Array:
+    """`act`'s sample with its N(0, 1) noise (N, A) given: tanh(mu + sigma noise); `act`
+    draws jax.random.normal(key, (N, A)) (same action to float32 rounding)."""
+    mu, log_std = networks.policy_apply(policy_params, obs, cfg.log_std_min, cfg.log_std_max)
+    return squashed_gaussian.sample_with_noise(noise, mu, log_std, cfg.log_prob_eps)[0]
+
+
+def _policy_sample(params, obs, noise, cfg: SACConfig):
     mu, log_std = networks.policy_apply(params, obs, cfg.log_std_min, cfg.log_std_max)
-    return squashed_gaussian.sample(key, mu, log_std, cfg.log_prob_eps)  # (B, A), (B,)
+    return squashed_gaussian.sample_with_noise(noise, mu, log_std, cfg.log_prob_eps)
 
 
-def policy_loss(policy_params, q_params, log_alpha, obs, key, cfg: SACConfig):
-    """J_pi = mean(alpha log pi(a~|s) - min_j Q_j(s, a~)), a~ a fresh reparameterised sample."""
-    action, log_pi = _policy_sample(policy_params, obs, key, cfg)
+def policy_loss(policy_params, q_params, log_alpha, obs, noise, cfg: SACConfig):
+    """J_pi = mean(alpha log pi(a~|s) - min_j Q_j(s, a~)), a~ a fresh reparameterised sample
+    (its N(0, 1) draw `noise` (B, A))."""
+    action, log_pi = _policy_sample(policy_params, obs, noise, cfg)
     q_min = jnp.min(networks.q_apply(q_params, obs, action), axis=0)  # (B,)
     alpha = jnp.exp(log_alpha)
     return jnp.mean(alpha * log_pi - q_min), log_pi
@@ -100,9 +139,10 @@ def alpha_loss(log_alpha, log_pi, target_entropy: float):
     return -jnp.mean(log_alpha * (target_entropy - entropy))
 
 
-def q_target(policy_params, target_q_params, log_alpha, batch, key, cfg: SACConfig):
-    """y (B,) = R + discount [min_j Q'_j(s', a') - alpha log pi(a'|s')], no gradient."""
-    next_action, next_log_pi = _policy_sample(policy_params, batch["next_obs"], key, cfg)
+def q_target(policy_params, target_q_params, log_alpha, batch, noise, cfg: SACConfig):
+    """y (B,) = R + discount [min_j Q'_j(s', a') - alpha log pi(a'|s')], no gradient; a' from
+    the N(0, 1) draw `noise` (B, A)."""
+    next_action, next_log_pi = _policy_sample(policy_params, batch["next_obs"], noise, cfg)
     q_next = jnp.min(networks.q_apply(target_q_params, batch["next_obs"], next_action), axis=0)
     soft_v = q_next - jnp.exp(log_alpha) * next_log_pi
     return jax.lax.stop_gradient(batch["reward"] + batch["discount"] * soft_v)
@@ -115,14 +155,22 @@ def q_loss(q_params, obs, action, target):
 
 
 def _update(state: SACState, cfg: SACConfig, batch: dict) -> tuple[SACState, dict]:
+    """One update drawing its noise from the state key (`update`, `update_many`)."""
+    noise = draw_update_noise(state.key, batch["action"].shape[0], batch["action"].shape[-1])
+    return _update_with_noise(state, cfg, batch, noise)
+
+
+def _update_with_noise(
+    state: SACState, cfg: SACConfig, batch: dict, noise: UpdateNoise
+) -> tuple[SACState, dict]:
     opt_pi, opt_q, opt_alpha = _optimisers(cfg)
     act_dim = batch["action"].shape[-1]
     target_entropy = -float(act_dim)  # -|A| (Haarnoja et al. 2018b)
-    key, k_pi, k_next = jax.random.split(state.key, 3)
+    key = jax.random.split(state.key, 3)[0]  # the state key advances as draw_update_noise's
 
     # 1. Policy step with the current alpha; the Q parameters receive no gradient.
     (loss_pi, log_pi), g_pi = jax.value_and_grad(policy_loss, has_aux=True)(
-        state.policy_params, state.q_params, state.log_alpha, batch["obs"], k_pi, cfg
+        state.policy_params, state.q_params, state.log_alpha, batch["obs"], noise.pi_eps, cfg
     )
     upd, policy_opt = opt_pi.update(g_pi, state.policy_opt, state.policy_params)
     policy_params = optax.apply_updates(state.policy_params, upd)
@@ -133,7 +181,7 @@ def _update(state: SACState, cfg: SACConfig, batch: dict) -> tuple[SACState, dic
     log_alpha = optax.apply_updates(state.log_alpha, upd)
 
     # 3. Q step; the target uses the updated policy and the updated alpha.
-    target = q_target(policy_params, state.target_q_params, log_alpha, batch, k_next, cfg)
+    target = q_target(policy_params, state.target_q_params, log_alpha, batch, noise.next_eps, cfg)
     (loss_q, q), g_q = jax.value_and_grad(q_loss, has_aux=True)(
         state.q_params, batch["obs"], batch["action"], target
     )
@@ -170,6 +218,17 @@ def _update(state: SACState, cfg: SACConfig, batch: dict) -> tuple[SACState, dic
 def update(state: SACState, cfg: SACConfig, batch: dict) -> tuple[SACState, dict]:
     """One gradient step on a batch of `BATCH_KEYS` arrays (leading axis B)."""
     return _update(state, cfg, batch)
+
+
+@partial(jax.jit, static_argnames=("cfg",))
+def update_with_noise(
+    state: SACState, cfg: SACConfig, batch: dict, noise: UpdateNoise
+) -> tuple[SACState, dict]:
+    """`update` with its every random number given (`UpdateNoise`): the update of
+    update(state, cfg, batch) for noise = draw_update_noise(state.key, B, A), equal to
+    float32 rounding (another XLA program); the state key advances the same. A port checks
+    its update on the stored noise (golden/sac/outputs.npz, `in/update_noise_*`)."""
+    return _update_with_noise(state, cfg, batch, noise)
 
 
 @partial(jax.jit, static_argnames=("cfg",))

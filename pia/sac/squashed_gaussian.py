@@ -33,8 +33,17 @@ def tanh_log_det(u: jax.Array, eps: float) -> jax.Array:
 def sample(
     key: jax.Array, mu: jax.Array, log_std: jax.Array, eps: float
 ) -> tuple[jax.Array, jax.Array]:
-    """Reparameterised sample. mu, log_std (B, A) -> action (B, A), log_prob (B,)."""
-    u = mu + jnp.exp(log_std) * jax.random.normal(key, mu.shape, mu.dtype)
+    """Reparameterised sample. mu, log_std (B, A) -> action (B, A), log_prob (B,); the
+    N(0, I) noise is drawn from `key` (`sample_with_noise` takes it as an array)."""
+    return sample_with_noise(jax.random.normal(key, mu.shape, mu.dtype), mu, log_std, eps)
+
+
+def sample_with_noise(
+    noise: jax.Array, mu: jax.Array, log_std: jax.Array, eps: float
+) -> tuple[jax.Array, jax.Array]:
+    """`sample` with its standard-normal noise (B, A) given: u = mu + sigma * noise,
+    a = tanh(u); returns action (B, A), log_prob (B,) (a port needs no PRNG)."""
+    u = mu + jnp.exp(log_std) * noise
     log_prob = jnp.sum(gaussian_log_prob(u, mu, log_std) - tanh_log_det(u, eps), axis=-1)
     return jnp.tanh(u), log_prob
 

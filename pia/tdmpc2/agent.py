@@ -1,4 +1,5 @@
-"""TD-MPC2 agent: explicit state, `init`, `act` (MPPI over a batch of envs), `update` (jitted).
+"""TD-MPC2 agent: explicit state, `init`, `act` (MPPI over a batch of envs), `update` (jitted;
+`update_with_noise` takes its random draws as arrays, pia/tdmpc2/update_noise.py).
 
 State is a NamedTuple of arrays (params, target Qs, optimiser states, RNG key, running value
 scale S, update counter), so it checkpoints to npz and jits without closures. The batch is the
@@ -22,9 +23,17 @@ from pia.tdmpc2 import losses
 from pia.tdmpc2 import world_model as wm
 from pia.tdmpc2.config import TDMPC2Config
 from pia.tdmpc2.planner import PlanOutput, plan
+from pia.tdmpc2.update_noise import (
+    Q_with_keep,
+    UpdateNoise,
+    draw_update_noise,
+    next_key,
+)
+from pia.tdmpc2.update_noise import shapes as update_noise_shapes
 
-TRACES = {"update": 0, "policy": 0}
-"""Times `update` and `policy_action` were traced; tests check one compilation per configuration."""
+TRACES = {"update": 0, "update_with_noise": 0, "policy": 0}
+"""Times `update`, `update_with_noise` and `policy_action` were traced; tests check one
+compilation per configuration."""
 CHECKPOINT_FORMAT = "pia.tdmpc2.state/1"
 SATURATED = 0.95
 """|a| above which a policy-prior action counts as saturated (`train/pi_saturation`)."""
@@ -70,7 +79,13 @@ def _optimisers(cfg: TDMPC2Config) -> tuple[optax.GradientTransformation, ...]:
 def init(key: jax.Array, cfg: TDMPC2Config, obs_dim: int, act_dim: int) -> TDMPC2State:
     """Fresh agent state; `key` is a raw (2,) uint32 key (jax.random.PRNGKey(seed))."""
     k_params, k_state = jax.random.split(key)
-    params = wm.init(k_params, cfg, obs_dim, act_dim)
+    return initial_state(wm.init(k_params, cfg, obs_dim, act_dim), cfg, k_state)
+
+
+def initial_state(params: dict, cfg: TDMPC2Config, key: jax.Array) -> TDMPC2State:
+    """The state of fresh training from world-model `params`: target Qs = params["q"], Adam
+    moments 0 and counts 0, value scale S = 1, step 0, state key `key` (what `init` builds
+    from its own parameters; the update golden builds it from golden/tdmpc2/params.npz)."""
     wm_params, pi_params = _split(params)
     wm_tx, pi_tx = _optimisers(cfg)
     return TDMPC2State(
@@ -78,7 +93,7 @@ def init(key: jax.Array, cfg: TDMPC2Config, obs_dim: int, act_dim: int) -> TDMPC
         target_q=jax.tree_util.tree_map(jnp.copy, params["q"]),
         wm_opt=wm_tx.init(wm_params),
         pi_opt=pi_tx.init(pi_params),
-        key=k_state,
+        key=key,
         scale=jnp.float32(1.0),
         step=jnp.int32(0),
     )
@@ -92,20 +107,38 @@ def dims(state: TDMPC2State, cfg: TDMPC2Config) -> tuple[int, int]:
 
 
 def _update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2State, dict]:
+    """One update drawing its noise from the state key (seeds.py vmaps this)."""
     TRACES["update"] += 1
+    noise = draw_update_noise(state.key, cfg, batch["obs"].shape[0], batch["action"].shape[-1])
+    return _apply(state, cfg, batch, noise)
+
+
+def _update_with_noise(
+    state: TDMPC2State, cfg: TDMPC2Config, batch: dict, noise: UpdateNoise
+) -> tuple[TDMPC2State, dict]:
+    TRACES["update_with_noise"] += 1
+    return _apply(state, cfg, batch, noise)
+
+
+def _apply(
+    state: TDMPC2State, cfg: TDMPC2Config, batch: dict, noise: UpdateNoise
+) -> tuple[TDMPC2State, dict]:
+    """The update given its noise (update_noise.UpdateNoise: every random number as arrays).
+
+    The state key only advances (`update_noise.next_key`); nothing here draws from it."""
     obs = jnp.swapaxes(batch["obs"], 0, 1)  # (H+1, B, D)
     action = jnp.swapaxes(batch["action"], 0, 1)  # (H, B, A)
     reward = jnp.swapaxes(batch["reward"], 0, 1)  # (H, B)
     terminated = jnp.swapaxes(batch["terminated"], 0, 1)  # (H, B)
     task = wm.task_vector(cfg, batch["track_id"], batch["source_id"])  # (B, T)
-    key, k_next, k_pair, k_drop, k_pi, k_pi_drop, k_pi_pair = jax.random.split(state.key, 7)
+    key = next_key(state.key)
     params = state.params
     vmin, vmax = cfg.vmin, cfg.vmax
 
     # 1. TD targets (no gradient): online encoder, target Qs without dropout, min of 2 random.
     next_z = jax.lax.stop_gradient(wm.encode(params, cfg, obs[1:], task))  # (H, B, L)
-    next_a, _ = wm.pi(params, cfg, next_z, task, k_next)
-    target_pair = wm.select_members(state.target_q, wm.pick_two(k_pair, cfg.num_q))
+    next_a, _ = wm.pi_with_noise(params, cfg, next_z, task, noise.next_eps)
+    target_pair = wm.select_members(state.target_q, noise.target_pair)
     target_q = wm.Q_values(wm.Q(target_pair, cfg, next_z, next_a, task), cfg)  # (2, H, B)
     next_q = jnp.min(target_q, axis=0)
     td = jax.lax.stop_gradient(losses.td_target(reward, terminated, next_q, cfg.discount))
@@ -123,7 +156,7 @@ def _update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2S
         z_in = jnp.concatenate([z0[None], zs[:-1]], axis=0)  # (H, B, L) = z_0..z_{H-1}
         cons = losses.consistency_loss(zs, next_z, cfg.rho)
         rew = losses.reward_loss(wm.reward(p, cfg, z_in, action, task), reward, cfg.rho, vmin, vmax)
-        q_logits = wm.Q(p["q"], cfg, z_in, action, task, key=k_drop)  # (K, H, B, bins)
+        q_logits = Q_with_keep(p["q"], cfg, z_in, action, task, noise.q_keep)  # (K,H,B,bins)
         val = losses.value_loss(q_logits, td, cfg.rho, vmin, vmax)
         total = cfg.consistency_coef * cons + cfg.reward_coef * rew + cfg.value_coef * val
         term = jnp.float32(0.0)
@@ -143,14 +176,12 @@ def _update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2S
 
     # 5. Policy prior on stopped latents, against the *updated* Qs (dropout on, as [T]).
     latents = jax.lax.stop_gradient(latents)
-    q_pair = jax.lax.stop_gradient(
-        wm.select_members(wm_params["q"], wm.pick_two(k_pi_pair, cfg.num_q))
-    )
+    q_pair = jax.lax.stop_gradient(wm.select_members(wm_params["q"], noise.pi_pair))
 
     def pi_loss(pi_p):
         p = {**wm_params, "pi": pi_p}
-        a, info = wm.pi(p, cfg, latents, task, k_pi)
-        qs = wm.Q_values(wm.Q(q_pair, cfg, latents, a, task, key=k_pi_drop), cfg)  # (2,H+1,B)
+        a, info = wm.pi_with_noise(p, cfg, latents, task, noise.pi_eps)
+        qs = wm.Q_values(Q_with_keep(q_pair, cfg, latents, a, task, noise.pi_q_keep), cfg)
         q = jnp.mean(qs, axis=0)  # (H+1, B)
         scale = losses.update_scale(state.scale, jax.lax.stop_gradient(q[0]), cfg.scale_tau)
         scale = jax.lax.stop_gradient(scale)
@@ -208,6 +239,7 @@ def _update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2S
 
 
 update_jit = jax.jit(_update, static_argnames="cfg", donate_argnames="state")
+update_with_noise_jit = jax.jit(_update_with_noise, static_argnames="cfg", donate_argnames="state")
 
 
 def check_batch(batch: dict, cfg: TDMPC2Config, obs_dim: int, act_dim: int) -> dict:
@@ -236,6 +268,47 @@ def update(state: TDMPC2State, cfg: TDMPC2Config, batch: dict) -> tuple[TDMPC2St
     """
     obs_dim, act_dim = dims(state, cfg)
     return update_jit(state, cfg, check_batch(batch, cfg, obs_dim, act_dim))
+
+
+def check_noise(noise: UpdateNoise, cfg: TDMPC2Config, batch_size: int, act_dim: int):
+    """Validate an UpdateNoise (shapes, dtypes, finite N(0, 1) draws, pairs of two distinct
+    Q indices) and cast it: float32 eps, bool masks, int32 pairs."""
+    want = update_noise_shapes(cfg, batch_size, act_dim)
+    out = {}
+    for name in UpdateNoise._fields:
+        x = np.asarray(getattr(noise, name))
+        if x.shape != want[name]:
+            raise ValueError(f"update noise {name!r} has shape {x.shape}, expected {want[name]}")
+        if name.endswith("_eps"):
+            out[name] = finite(f"update noise {name}", x, want[name])
+        elif name.endswith("_keep"):
+            if x.dtype != bool:
+                raise ValueError(f"update noise {name!r} must be bool, got {x.dtype}")
+            out[name] = x
+        else:
+            pair = int_ids(f"update noise {name}", x, cfg.num_q, (2,))
+            if pair[0] == pair[1]:
+                raise ValueError(f"update noise {name!r} must name two distinct Qs, got {pair}")
+            out[name] = pair
+    return UpdateNoise(**out)
+
+
+def update_with_noise(
+    state: TDMPC2State, cfg: TDMPC2Config, batch: dict, noise: UpdateNoise
+) -> tuple[TDMPC2State, dict]:
+    """`update` with its every random number given (`UpdateNoise`, `draw_update_noise`):
+    update(state, cfg, batch) is update_with_noise(state, cfg, batch,
+    draw_update_noise(state.key, cfg, B, A)), the same code on the same draws, equal to
+    float32 rounding (two XLA programs: pia/tdmpc2/update_noise.py); the state key advances
+    the same. A port checks its update on the stored noise (golden/tdmpc2/outputs.npz,
+    `in/update_noise_*`, `in/batch_*`).
+
+    The input state is donated (its buffers are reused): keep only the returned one.
+    """
+    obs_dim, act_dim = dims(state, cfg)
+    batch = check_batch(batch, cfg, obs_dim, act_dim)
+    noise = check_noise(noise, cfg, batch["obs"].shape[0], act_dim)
+    return update_with_noise_jit(state, cfg, batch, noise)
 
 
 def _obs_and_task(cfg: TDMPC2Config, obs_dim: int, obs, track_id, source_id):
