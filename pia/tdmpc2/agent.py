@@ -23,12 +23,7 @@ from pia.tdmpc2 import losses
 from pia.tdmpc2 import world_model as wm
 from pia.tdmpc2.config import TDMPC2Config
 from pia.tdmpc2.planner import PlanOutput, plan
-from pia.tdmpc2.update_noise import (
-    Q_with_keep,
-    UpdateNoise,
-    draw_update_noise,
-    next_key,
-)
+from pia.tdmpc2.update_noise import UpdateNoise, draw_update_noise, next_key
 from pia.tdmpc2.update_noise import shapes as update_noise_shapes
 
 TRACES = {"update": 0, "update_with_noise": 0, "policy": 0}
@@ -156,7 +151,7 @@ def _apply(
         z_in = jnp.concatenate([z0[None], zs[:-1]], axis=0)  # (H, B, L) = z_0..z_{H-1}
         cons = losses.consistency_loss(zs, next_z, cfg.rho)
         rew = losses.reward_loss(wm.reward(p, cfg, z_in, action, task), reward, cfg.rho, vmin, vmax)
-        q_logits = Q_with_keep(p["q"], cfg, z_in, action, task, noise.q_keep)  # (K,H,B,bins)
+        q_logits = wm.Q(p["q"], cfg, z_in, action, task, keep=noise.q_keep)  # (K,H,B,bins)
         val = losses.value_loss(q_logits, td, cfg.rho, vmin, vmax)
         total = cfg.consistency_coef * cons + cfg.reward_coef * rew + cfg.value_coef * val
         term = jnp.float32(0.0)
@@ -181,7 +176,7 @@ def _apply(
     def pi_loss(pi_p):
         p = {**wm_params, "pi": pi_p}
         a, info = wm.pi_with_noise(p, cfg, latents, task, noise.pi_eps)
-        qs = wm.Q_values(Q_with_keep(q_pair, cfg, latents, a, task, noise.pi_q_keep), cfg)
+        qs = wm.Q_values(wm.Q(q_pair, cfg, latents, a, task, keep=noise.pi_q_keep), cfg)
         q = jnp.mean(qs, axis=0)  # (H+1, B)
         scale = losses.update_scale(state.scale, jax.lax.stop_gradient(q[0]), cfg.scale_tau)
         scale = jax.lax.stop_gradient(scale)

@@ -60,11 +60,19 @@ def init_mlp(
     return [*layers, last]
 
 
-def dropout(key: jax.Array | None, x: jax.Array, rate: float) -> jax.Array:
-    """Inverted dropout; identity when `key` is None (evaluation) or rate is 0."""
-    if key is None or rate == 0.0:
+def dropout_masks(key: jax.Array, members: int, shape: tuple[int, ...], rate: float) -> jax.Array:
+    """(members, *shape) bool keep masks of inverted dropout, keep probability 1 - rate, one
+    key per ensemble member (`jax.random.split(key, members)`). Training draws them once per
+    update (pia.tdmpc2.update_noise), so a port can be given them as arrays."""
+    keys = jax.random.split(key, members)
+    return jax.vmap(lambda k: jax.random.bernoulli(k, 1.0 - rate, shape))(keys)
+
+
+def dropout(x: jax.Array, keep: jax.Array | None, rate: float) -> jax.Array:
+    """Inverted dropout with the keep mask given: where(keep, x / (1 - rate), 0); identity when
+    `keep` is None (evaluation) or rate is 0."""
+    if keep is None or rate == 0.0:
         return x
-    keep = jax.random.bernoulli(key, 1.0 - rate, x.shape)
     return jnp.where(keep, x / (1.0 - rate), 0.0)
 
 
@@ -73,16 +81,17 @@ def mlp(
     x: jax.Array,
     out_act: Callable[[jax.Array], jax.Array] | None = None,
     dropout_rate: float = 0.0,
-    key: jax.Array | None = None,
+    keep: jax.Array | None = None,
 ) -> jax.Array:
     """Apply an MLP over the last axis of x (..., in) -> (..., out).
 
-    Hidden layers are Linear -> [Dropout, first layer only] -> LayerNorm -> Mish ([T] order).
+    Hidden layers are Linear -> [Dropout, first layer only] -> LayerNorm -> Mish ([T] order);
+    `keep` (..., hidden) is the dropout's keep mask (None: no dropout).
     """
     for i, layer in enumerate(layers[:-1]):
         x = x @ layer["w"] + layer["b"]
         if i == 0:
-            x = dropout(key, x, dropout_rate)
+            x = dropout(x, keep, dropout_rate)
         x = mish(layer_norm(layer, x))
     last = layers[-1]
     x = x @ last["w"] + last["b"]
@@ -97,17 +106,15 @@ def init_ensemble(key: jax.Array, size: int, init: Callable[[jax.Array], MLP]) -
 
 
 def ensemble(
-    layers: MLP, x: jax.Array, dropout_rate: float = 0.0, key: jax.Array | None = None
+    layers: MLP, x: jax.Array, dropout_rate: float = 0.0, keep: jax.Array | None = None
 ) -> jax.Array:
     """Apply a stacked ensemble to the same input: (..., in) -> (K, ..., out).
 
-    Each member gets its own dropout mask (keys split per member).
+    `keep` (K, ..., hidden): each member's dropout mask (`dropout_masks`); None: no dropout.
     """
-    size = layers[0]["w"].shape[0]
-    if key is None:
+    if keep is None:
         return jax.vmap(lambda p: mlp(p, x))(layers)
-    keys = jax.random.split(key, size)
-    return jax.vmap(lambda p, k: mlp(p, x, dropout_rate=dropout_rate, key=k))(layers, keys)
+    return jax.vmap(lambda p, k: mlp(p, x, dropout_rate=dropout_rate, keep=k))(layers, keep)
 
 
 def num_params(tree) -> int:

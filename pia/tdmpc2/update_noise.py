@@ -20,7 +20,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax
-import jax.numpy as jnp
 
 from pia.tdmpc2 import nets
 from pia.tdmpc2 import world_model as wm
@@ -66,12 +65,6 @@ def next_key(key: jax.Array) -> jax.Array:
     return jax.random.split(key, NUM_KEYS)[0]
 
 
-def _keep(key: jax.Array, members: int, shape: tuple[int, ...], rate: float) -> jax.Array:
-    """(members, *shape) keep masks, as `nets.ensemble` draws them: one key per member."""
-    keys = jax.random.split(key, members)
-    return jax.vmap(lambda k: jax.random.bernoulli(k, 1.0 - rate, shape))(keys)
-
-
 def draw_update_noise(
     key: jax.Array, cfg: TDMPC2Config, batch_size: int, act_dim: int
 ) -> UpdateNoise:
@@ -81,38 +74,8 @@ def draw_update_noise(
     return UpdateNoise(
         next_eps=jax.random.normal(k_next, s["next_eps"]),
         target_pair=wm.pick_two(k_pair, cfg.num_q),
-        q_keep=_keep(k_drop, cfg.num_q, s["q_keep"][1:], cfg.dropout),
+        q_keep=nets.dropout_masks(k_drop, cfg.num_q, s["q_keep"][1:], cfg.dropout),
         pi_eps=jax.random.normal(k_pi, s["pi_eps"]),
-        pi_q_keep=_keep(k_pi_drop, 2, s["pi_q_keep"][1:], cfg.dropout),
+        pi_q_keep=nets.dropout_masks(k_pi_drop, 2, s["pi_q_keep"][1:], cfg.dropout),
         pi_pair=wm.pick_two(k_pi_pair, cfg.num_q),
     )
-
-
-def _mlp_keep(layers: nets.MLP, x: jax.Array, keep: jax.Array, rate: float) -> jax.Array:
-    """`nets.mlp` with the dropout of its first hidden layer given as a keep mask (..., M)
-    instead of a key: Linear -> where(keep, x / (1 - rate), 0) -> LayerNorm -> Mish, ...
-    (rate 0: no dropout, as nets.dropout)."""
-    for i, layer in enumerate(layers[:-1]):
-        x = x @ layer["w"] + layer["b"]
-        if i == 0 and rate != 0.0:
-            x = jnp.where(keep, x / (1.0 - rate), 0.0)
-        x = nets.mish(nets.layer_norm(layer, x))
-    last = layers[-1]
-    x = x @ last["w"] + last["b"]
-    if "ln_scale" in last:
-        x = nets.layer_norm(last, x)
-    return x
-
-
-def Q_with_keep(
-    q_params: nets.MLP,
-    cfg: TDMPC2Config,
-    z: jax.Array,
-    a: jax.Array,
-    task: jax.Array,
-    keep: jax.Array,
-) -> jax.Array:
-    """`wm.Q(q_params, cfg, z, a, task, key)` with the members' dropout masks `keep`
-    (K, ..., M) given: (K, ..., num_bins) logits."""
-    x = wm._cat(z, task, a)
-    return jax.vmap(lambda p, k: _mlp_keep(p, x, k, cfg.dropout))(q_params, keep)

@@ -94,10 +94,11 @@ def Q(
     z: jax.Array,
     a: jax.Array,
     task: jax.Array,
-    key: jax.Array | None = None,
+    keep: jax.Array | None = None,
 ) -> jax.Array:
-    """All K Q-functions: (K, ..., num_bins) logits. `key` enables dropout (training only)."""
-    return nets.ensemble(q_params, _cat(z, task, a), dropout_rate=cfg.dropout, key=key)
+    """All K Q-functions: (K, ..., num_bins) logits. `keep` (K, ..., mlp_dim), the members'
+    dropout masks of their first hidden layer, enables dropout (training only)."""
+    return nets.ensemble(q_params, _cat(z, task, a), dropout_rate=cfg.dropout, keep=keep)
 
 
 def Q_values(q_logits: jax.Array, cfg: TDMPC2Config) -> jax.Array:
