@@ -9,11 +9,13 @@ and sac (pia.golden.<agent>):
 
 Each agent module defines `CONFIG` (its config class), `golden_config()`,
 `golden_state(cfg)`, `golden_inputs(cfg)`, `compute_outputs(state, cfg, inputs)` (what the
-test recomputes from the stored state and inputs) and `build()`.
+test recomputes from the stored state and inputs), `SEED`, `OBS_DIM`, `ACT_DIM`,
+`TOLERANCES`, and `build()`, which is `agent_files(<agent>, what, note)`.
 """
 
 from __future__ import annotations
 
+import importlib
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -123,3 +125,25 @@ def files(agent: str, g: AgentGolden) -> list[GoldenFile]:
 def tol(atol: float, unit: str, reason: str) -> dict:
     """An absolute tolerance entry (float32 network outputs: rtol 0)."""
     return tolerance(atol, 0.0, unit, reason)
+
+
+def agent_files(agent: str, what: str, note: str | None = None) -> list[GoldenFile]:
+    """The files of golden/<agent>/ from the protocol of module pia.golden.<agent> (the
+    module docstring): its seeded state, inputs and recomputed outputs."""
+    m = importlib.import_module(f"pia.golden.{agent}")
+    cfg = m.golden_config()
+    state = m.golden_state(cfg)
+    inputs = m.golden_inputs(cfg)
+    golden = AgentGolden(
+        state=state,
+        config=cfg,
+        inputs=inputs,
+        outputs=m.compute_outputs(state, cfg, inputs),
+        tolerances=m.TOLERANCES,
+        seed=m.SEED,
+        obs_dim=m.OBS_DIM,
+        act_dim=m.ACT_DIM,
+        what=what,
+        note=note,
+    )
+    return files(agent, golden)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from pia.fowm.config import FOWMConfig as CONFIG
-from pia.golden.agents import AgentGolden, files, flat, tol
+from pia.golden.agents import agent_files, flat, tol
 
 SEED, OBS_DIM, ACT_DIM, E = 0, 6, 2, 4
 _PLAN = (
@@ -135,24 +135,11 @@ def compute_outputs(state, cfg: CONFIG, x: dict) -> dict[str, np.ndarray]:
 
 
 def build():
-    cfg = golden_config()
-    state = golden_state(cfg)
-    inputs = golden_inputs(cfg)
-    return files(
+    return agent_files(
         "fowm",
-        AgentGolden(
-            state=state,
-            config=cfg,
-            inputs=inputs,
-            outputs=compute_outputs(state, cfg, inputs),
-            tolerances=TOLERANCES,
-            seed=SEED,
-            obs_dim=OBS_DIM,
-            act_dim=ACT_DIM,
-            what="FOWM (TD-MPC v1, tiny, task-conditioned) TOLD outputs (encode, next, "
-            "reward, all Qs, V, pi, pi with stored noise), one 4-env plan with all its noise "
-            "stored, and one update on a stored batch.",
-            note="update_losses in the order " + ", ".join(LOSS_KEYS) + "; update_params and "
-            "update_target are flattened in pytree-leaf order; noise_* are the PlanNoise fields",
-        ),
+        what="FOWM (TD-MPC v1, tiny, task-conditioned) TOLD outputs (encode, next, "
+        "reward, all Qs, V, pi, pi with stored noise), one 4-env plan with all its noise "
+        "stored, and one update on a stored batch.",
+        note="update_losses in the order " + ", ".join(LOSS_KEYS) + "; update_params and "
+        "update_target are flattened in pytree-leaf order; noise_* are the PlanNoise fields",
     )

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pia.golden.agents import AgentGolden, files, flat, tol
+from pia.golden.agents import agent_files, flat, tol
 from pia.iql.config import IQLConfig as CONFIG
 
 SEED, OBS_DIM, ACT_DIM, BATCH = 0, 5, 2, 6
@@ -95,22 +95,9 @@ def compute_outputs(state, cfg: CONFIG, x: dict) -> dict[str, np.ndarray]:
 
 
 def build():
-    cfg = golden_config()
-    state = golden_state(cfg)
-    inputs = golden_inputs(cfg)
-    return files(
+    return agent_files(
         "iql",
-        AgentGolden(
-            state=state,
-            config=cfg,
-            inputs=inputs,
-            outputs=compute_outputs(state, cfg, inputs),
-            tolerances=TOLERANCES,
-            seed=SEED,
-            obs_dim=OBS_DIM,
-            act_dim=ACT_DIM,
-            what="IQL (tiny, hidden 32x32) V, Q1/Q2 and actor outputs, a sample from stored "
-            "N(0, 1) noise, and one update on a stored batch.",
-            note="update_*_params are the updated parameters flattened in pytree-leaf order",
-        ),
+        what="IQL (tiny, hidden 32x32) V, Q1/Q2 and actor outputs, a sample from stored "
+        "N(0, 1) noise, and one update on a stored batch.",
+        note="update_*_params are the updated parameters flattened in pytree-leaf order",
     )

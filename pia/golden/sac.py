@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pia.golden.agents import AgentGolden, files, flat, tol
+from pia.golden.agents import agent_files, flat, tol
 from pia.golden.compare import tolerance
 from pia.sac.config import SACConfig as CONFIG
 
@@ -128,28 +128,15 @@ def compute_outputs(state, cfg: CONFIG, x: dict) -> dict[str, np.ndarray]:
 
 
 def build():
-    cfg = golden_config()
-    state = golden_state(cfg)
-    inputs = golden_inputs(cfg)
-    return files(
+    return agent_files(
         "sac",
-        AgentGolden(
-            state=state,
-            config=cfg,
-            inputs=inputs,
-            outputs=compute_outputs(state, cfg, inputs),
-            tolerances=TOLERANCES,
-            seed=SEED,
-            obs_dim=OBS_DIM,
-            act_dim=ACT_DIM,
-            what="SAC (policy and Qs 16x16, batch 8) policy mean and log-std, both Qs, the "
-            "action and its log-probability for stored N(0, 1) noise, the deterministic "
-            "action, and one update on a stored batch with its noise stored "
-            "(update_noise_*: the agent.UpdateNoise fields).",
-            note="batch: obs and action are in/obs, in/action, reward, next_obs, discount "
-            "are in/batch_*; update_losses in the order " + ", ".join(LOSS_KEYS) + "; "
-            "update_stats in the order " + ", ".join(STAT_KEYS) + "; update_*_params are "
-            "the updated parameters flattened in pytree-leaf order (the key order of "
-            "params.npz: policy_params/..., q_params/..., target_q_params/...)",
-        ),
+        what="SAC (policy and Qs 16x16, batch 8) policy mean and log-std, both Qs, the "
+        "action and its log-probability for stored N(0, 1) noise, the deterministic "
+        "action, and one update on a stored batch with its noise stored "
+        "(update_noise_*: the agent.UpdateNoise fields).",
+        note="batch: obs and action are in/obs, in/action, reward, next_obs, discount "
+        "are in/batch_*; update_losses in the order " + ", ".join(LOSS_KEYS) + "; "
+        "update_stats in the order " + ", ".join(STAT_KEYS) + "; update_*_params are "
+        "the updated parameters flattened in pytree-leaf order (the key order of "
+        "params.npz: policy_params/..., q_params/..., target_q_params/...)",
     )

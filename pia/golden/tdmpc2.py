@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pia.golden.agents import AgentGolden, files, flat, tol
+from pia.golden.agents import agent_files, flat, tol
 from pia.golden.compare import tolerance
 from pia.tdmpc2.config import TDMPC2Config as CONFIG
 
@@ -214,29 +214,16 @@ def compute_outputs(params: dict, cfg: CONFIG, x: dict) -> dict[str, np.ndarray]
 
 
 def build():
-    cfg = golden_config()
-    params = golden_state(cfg)
-    inputs = golden_inputs(cfg)
-    return files(
+    return agent_files(
         "tdmpc2",
-        AgentGolden(
-            state=params,
-            config=cfg,
-            inputs=inputs,
-            outputs=compute_outputs(params, cfg, inputs),
-            tolerances=TOLERANCES,
-            seed=SEED,
-            obs_dim=OBS_DIM,
-            act_dim=ACT_DIM,
-            what="TD-MPC2 (tiny, 3 tracks) world-model outputs (encode, next, reward, Q, pi "
-            "with stored noise), one 4-env MPPI plan with all its noise stored (noise_*: the "
-            "planner.PlanNoise fields) and one update on a stored batch with all its noise "
-            "stored (update_noise_*: the agent.UpdateNoise fields).",
-            note="update: from agent.initial_state(params.npz) (target Qs = the Qs, Adam "
-            "moments and counts 0, value scale S = 1), batch_* batch-major as agent.update "
-            "takes it; update_losses in the order " + ", ".join(LOSS_KEYS) + "; update_stats "
-            "in the order " + ", ".join(STAT_KEYS) + "; update_params and update_target_q "
-            "flattened in pytree-leaf order (the key order of params.npz, q/ for the target); "
-            "noise_* are the PlanNoise fields",
-        ),
+        what="TD-MPC2 (tiny, 3 tracks) world-model outputs (encode, next, reward, Q, pi "
+        "with stored noise), one 4-env MPPI plan with all its noise stored (noise_*: the "
+        "planner.PlanNoise fields) and one update on a stored batch with all its noise "
+        "stored (update_noise_*: the agent.UpdateNoise fields).",
+        note="update: from agent.initial_state(params.npz) (target Qs = the Qs, Adam "
+        "moments and counts 0, value scale S = 1), batch_* batch-major as agent.update "
+        "takes it; update_losses in the order " + ", ".join(LOSS_KEYS) + "; update_stats "
+        "in the order " + ", ".join(STAT_KEYS) + "; update_params and update_target_q "
+        "flattened in pytree-leaf order (the key order of params.npz, q/ for the target); "
+        "noise_* are the PlanNoise fields",
     )
