@@ -195,3 +195,61 @@ def test_grip_experiment_generates_its_own_ode_datasets_once(tmp_path):
     # one stage B per row and seed: the dusty cell pretrains, green and optimal take it
     green = plan.run_cells("ODE grip family", "sequoia-green")[0]
     assert green.after == (fam.id,)
+
+
+def test_stage_b_command_leaves_out_what_pretraining_does_not_read():
+    from pia.experiments.plan import pretraining_argv
+
+    argv = ["run", "--preset", "default", "--finetune.track", "oval", "--finetune.surface",
+            "dusty", "--buffer.datasets", "/a", "/b", "--agent.uncertainty", "none",
+            "--agent.num_samples", "64", "--agent.discount", "0.9", "--run-dir", "/r",
+            "--seed", "1", "--reuse-pretrained", "/o"]  # fmt: skip
+    assert pretraining_argv(argv) == ("run", "--preset", "default", "--buffer.datasets", "/a",
+                                      "/b", "--agent.discount", "0.9", "--seed", "1")  # fmt: skip
+
+
+def _finish(cell) -> None:
+    """Mark a run cell finished as the runner does (its cell.json with its command)."""
+    import json
+
+    cell.run_dir.mkdir(parents=True, exist_ok=True)
+    (cell.run_dir / "cell.json").write_text(json.dumps({"id": cell.id, "argv": list(cell.argv)}))
+
+
+def test_cells_of_another_experiment_lend_their_stage_b(tmp_path):
+    """Table 10's 'ODE G+D' and 'W/o uncertainty' (a planning switch) pretrain as rq1's
+    PIA-MBRL-ODE of the same seed: once that cell has finished in the same root, they take
+    its stage B (nothing to wait for); 'W/o sub-task id' reads other inputs and pretrains;
+    PIA-MBRL-AC on the oval gives no stage B to PIA-MBRL-AC on sequoia (another slot)."""
+    rq1 = make_plan(EXPERIMENTS["rq1"], tmp_path, methods=("pia", "pia-ac"), seeds=2,
+                    tasks=("oval",))  # fmt: skip
+    ablations = dict(methods=("pia", "pia-ac"), seeds=2, skip_unavailable=True)
+    before = make_plan(EXPERIMENTS["ablations"], tmp_path, **ablations)
+    gd = {c.seed: c for c in before.run_cells("ODE G+D", "sequoia")}
+    assert all("--reuse-pretrained" not in c.argv for c in gd.values())
+    done = {c.seed: c for c in rq1.run_cells("PIA-MBRL-ODE", "oval")}
+    _finish(done[0])
+    for c in rq1.run_cells("PIA-MBRL-AC", "oval"):
+        _finish(c)
+    plan = make_plan(EXPERIMENTS["ablations"], tmp_path, **ablations)
+
+    def reused(row, seed):
+        c = next(c for c in plan.run_cells(row, "sequoia") if c.seed == seed)
+        src = (
+            c.argv[c.argv.index("--reuse-pretrained") + 1]
+            if "--reuse-pretrained" in c.argv
+            else None
+        )
+        return src, c.after
+
+    assert reused("ODE G+D", 0) == (str(done[0].run_dir), ())
+    assert reused("W/o uncertainty", 0) == (str(done[0].run_dir), ())
+    assert reused("ODE G+D", 1) == (None, ())  # rq1's seed 1 not finished: its own stage B
+    assert reused("W/o uncertainty", 1) == (str(gd[1].run_dir), (gd[1].id,))  # in the plan
+    assert reused("W/o sub-task id", 0) == (None, ())
+    assert reused("No ODE (AC)", 0) == (None, ())
+    assert {c.id for c in plan.cells} == {c.id for c in before.cells}  # identities unchanged
+    assert order_ok(plan)
+    # a finished cell keeps its own stage B (rq1 replanned: no reuse added to the done oval)
+    again = make_plan(EXPERIMENTS["rq1"], tmp_path, methods=("pia",), seeds=2, tasks=("oval",))
+    assert all("--reuse-pretrained" not in c.argv for c in again.run_cells("PIA-MBRL-ODE", "oval"))

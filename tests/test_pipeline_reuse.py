@@ -124,9 +124,30 @@ def test_planning_only_fields_reuse_and_reach_the_checkpoint(data, pretrained_so
     assert agent_json == meta["config"]
 
 
+def test_planning_only_fields_do_not_change_pretraining(data, pretrained_source, tmp_path):
+    """Stage B of its own (no reuse) with every field of PLANNING_ONLY changed writes the
+    arrays of the source's: what makes taking its checkpoint a cache, not a change."""
+    from pia.pipeline.reuse import PLANNING_ONLY
+
+    changed = {"prior_mean": "true", "max_std": "0.1", "min_std": "0.02", "temperature": "1.0",
+               "num_samples": "64", "iterations": "2", "num_elites": "8", "num_pi_trajs": "4",
+               "uncertainty": "none", "uncertainty_coef": "0.1"}  # fmt: skip
+    assert set(changed) == set(PLANNING_ONLY)
+    b = tmp_path / "b"
+    planning = [x for name, v in changed.items() for x in (f"--agent.{name}", v)]
+    assert _pretrain(_flags(data, b, "redwood", *planning)) == 0
+    src, own = _arrays(pretrained_source), _arrays(b)
+    assert src.keys() == own.keys()
+    for k in src:
+        np.testing.assert_array_equal(src[k], own[k], err_msg=k)
+    meta = json.loads((b / "checkpoints" / "pretrained.json").read_text())
+    assert "reused_from" not in meta and meta["config"]["uncertainty"] == "none"
+
+
 def test_read_by_pretraining_is_one_definition():
     from pia.pipeline.reuse import read_by_pretraining
 
     assert not read_by_pretraining("finetune", "episodes")
     assert not read_by_pretraining("agent", "max_std")
+    assert not read_by_pretraining("agent", "uncertainty")
     assert read_by_pretraining("agent", "discount") and read_by_pretraining("buffer", "size")

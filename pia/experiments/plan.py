@@ -5,9 +5,13 @@
         source, track, generator, size and seed) references ROOT/.../datasets/<source>-<track>
         with --buffer.datasets, never a copy
     ROOT/cells/<method>-<task>-<h>/seed-S/   a run cell: `cli.py run` of (row, task, seed);
-        the cells of one row and seed whose one-hot track slots are equal (PIA-MBRL-ODE on
-        every held-out track: each is a slot of its ODE data) pretrain once: the first
-        task's cell runs stage B, the others take it (`--reuse-pretrained`, pia.pipeline.reuse)
+        cells whose stage B reads the same (method, seed, command without `finetune.*`
+        and the planning-only agent flags, `pretraining_argv`, and one-hot track slots)
+        pretrain once (PIA-MBRL-ODE on every held-out track, each a slot of its ODE data;
+        Table 10's 'W/o uncertainty', a planning switch): the first cell runs stage B, the
+        others take it (`--reuse-pretrained`, pia.pipeline.reuse). A finished cell of
+        another experiment in the same root serves as well (rq1's PIA-MBRL-ODE for Table
+        10's): found from its cell.json when the plan is made.
 
 <h> is a digest of the cell's command without its run directory and seed, so two rows with
 the same command (PIA-MBRL-ODE in Tables 7, 9, 10, 12, 14) share one run directory, and a
@@ -259,7 +263,9 @@ def make_plan(
         return datasets[cid]
 
     runs = []
-    owners: dict[tuple, str] = {}  # (row, seed, slots) -> the cell that pretrains for them
+    owners: dict[tuple, str] = {}  # (method, stage B's argv, slots) -> whose stage B is used
+    donors = finished_run_cells(root)
+    plan_ids: set[str] = set()
     for row in rows:
         for task in tasks:
             for seed in seed_list:
@@ -282,12 +288,16 @@ def make_plan(
                 cid = f"cells/{row.method}-{task.name}-{_hash(same)}/seed-{seed}"
                 full = [str(root / e) if e in entries else e for e in argv]
                 full += ["--run-dir", str(root / cid), "--seed", str(seed)]
+                plan_ids.add(cid)
                 after: tuple[str, ...] = ()
                 if row.method != "sac":  # stage B is the same for every task with these slots
-                    slots = frozenset(t for _, t, _, _ in specs) | {task.track}
-                    owner = owners.setdefault((row.label, seed, slots), cid)
+                    data_tracks = frozenset(t for _, t, _, _ in specs)
+                    key = (row.method, pretraining_argv(full), data_tracks | {task.track})
+                    if key not in owners:
+                        owners[key] = _finished_donor(donors, key, data_tracks, cid) or cid
+                    owner = owners[key]
                     if owner != cid:
-                        after = (owner,)
+                        after = (owner,) if owner in plan_ids else ()
                         full += ["--reuse-pretrained", str(root / owner)]
                 res = {"num_cpus": cpus_per_cell, "num_gpus": gpus_per_cell}
                 runs.append(Cell("run", cid, tuple(full), seed, tuple(needs), row=row.label,
@@ -302,6 +312,53 @@ def make_plan(
     for c in {c.argv: c for c in cells}.values():
         validate_argv(c.argv, f"cell {c.id}")
     return Plan(exp, preset, seed_list, root, tuple(rows), tuple(tasks), cells, tuple(notes))
+
+
+def pretraining_argv(argv: list[str] | tuple[str, ...]) -> tuple[str, ...]:
+    """A run cell's command without what its stage B does not read (pia.pipeline.reuse:
+    `finetune.*`, the agent's planning-only fields) and without its run directory and
+    `--reuse-pretrained`: two cells with the same one (and the same track slots) pretrain
+    the same weights, whichever experiment they belong to."""
+    from pia.pipeline.reuse import NOT_READ_BY_PRETRAINING, read_by_pretraining
+
+    out, keep = [], True
+    for item in argv:
+        if item.startswith("--"):
+            section, _, name = item[2:].partition(".")
+            if name:
+                keep = read_by_pretraining(section, name)
+            else:
+                unread = NOT_READ_BY_PRETRAINING.get(section, ()) is None
+                keep = not unread and section not in ("run-dir", "reuse-pretrained")
+        if keep:
+            out.append(item)
+    return tuple(out)
+
+
+def finished_run_cells(root: Path) -> dict[tuple, list[tuple[str, str]]]:
+    """Finished run cells under ROOT/cells, of every experiment sharing the root:
+    (method, `pretraining_argv`) -> [(finetuning track, cell id)], from their cell.json."""
+    out: dict[tuple, list[tuple[str, str]]] = {}
+    for path in sorted((root / "cells").glob("*/seed-*/cell.json")):
+        try:
+            argv = json.loads(path.read_text())["argv"]
+            track = argv[argv.index("--finetune.track") + 1]
+        except (OSError, ValueError, KeyError, IndexError, TypeError):
+            continue  # unreadable: its cell is redone, never a donor
+        method = argv[argv.index("--method") + 1] if "--method" in argv else "pia"
+        cid = str(path.parent.relative_to(root))
+        out.setdefault((method, pretraining_argv(argv)), []).append((track, cid))
+    return out
+
+
+def _finished_donor(donors: dict, key: tuple, data_tracks: frozenset, cid: str) -> str | None:
+    """A finished cell (maybe of another experiment) whose stage B `key`'s cells can take:
+    the same method and stage B command (so the same datasets), and the same track slots;
+    `cid` itself when it is one of them (a finished cell keeps its own stage B)."""
+    method, argv, slots = key
+    found = [other for track, other in donors.get((method, argv), ())
+             if data_tracks | {track} == slots]  # fmt: skip
+    return cid if cid in found else (found[0] if found else None)
 
 
 def _track_of(cell: Cell) -> str:

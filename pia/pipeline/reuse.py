@@ -23,16 +23,24 @@ from pia.pipeline.buffer import read_buffer, track_vocab
 from pia.pipeline.config import RunConfig
 from pia.pipeline.rundir import RunDir, _diff, config_digest, write_json_atomic
 
+PLANNING_ONLY = (
+    "prior_mean", "max_std", "min_std", "temperature", "num_samples", "iterations",
+    "num_elites", "num_pi_trajs", "uncertainty", "uncertainty_coef",
+)  # fmt: skip
+"""The RunConfig.agent fields only pia.tdmpc2.planner reads (MPPI and its uncertainty
+penalty, Sec. 3.4): the 'W/o uncertainty' ablation (Table 10) pretrains as PIA-MBRL-ODE."""
+
 NOT_READ_BY_PRETRAINING: dict[str, tuple[str, ...] | None] = {
     "name": None,
     "finetune": None,
-    "agent": ("prior_mean", "max_std"),
+    "agent": PLANNING_ONLY,
 }
 """What of a RunConfig stage B does not read: whole sections (None) or the fields named.
 The finetuning track enters as a slot; the agent's planning-only fields shape MPPI's search
 at finetuning, never an update, so the pretrained weights do not depend on them (they do go
-into the checkpoint's agent config, which finetuning plans with: `with_planning_fields`).
-The one definition `--reuse-pretrained` and bench/fork_finetune.py both use."""
+into the checkpoint's agent config, which finetuning plans with: `with_planning_fields`;
+tests/test_pipeline_reuse.py pretrains with all of them changed and gets the same arrays).
+The one definition `--reuse-pretrained`, the experiment plan and bench/fork_finetune.py use."""
 
 
 def read_by_pretraining(section: str, name: str) -> bool:
