@@ -64,19 +64,25 @@ def test_unavailable_rows_stop_before_any_work_or_are_left_out(tmp_path):
     rq1 = make_plan(EXPERIMENTS["rq1"], tmp_path, seeds=1)
     used = {c.argv[c.argv.index("--method") + 1] for c in rq1.cells if "--method" in c.argv}
     assert used == {"fowm", "iql", "sac"}, used
-    with pytest.raises(MethodUnavailable, match="ODE G only.*F.4 masks"):
-        make_plan(EXPERIMENTS["ablations"], tmp_path)
-    plan = make_plan(EXPERIMENTS["ablations"], tmp_path, seeds=1, skip_unavailable=True)
-    assert {r.label for r in plan.rows} == {"No ODE (AC)", "ODE G+D", "W/o sub-task id",
-                                            "W/o uncertainty"}  # fmt: skip
-    assert sum("left out" in n for n in plan.notes) == 2
-    ablated = plan.run_cells("W/o uncertainty", "sequoia")[0].argv
-    assert ablated[ablated.index("--agent.uncertainty") + 1] == "none"
+    plan = make_plan(EXPERIMENTS["ablations"], tmp_path, seeds=1)  # every row of Table 10
+    labels = ["No ODE (AC)", "ODE G only", "ODE D only", "ODE G+D", "W/o sub-task id",
+              "W/o uncertainty"]  # fmt: skip
+    assert [r.label for r in plan.rows] == labels
+    for row, flag, value in (("W/o uncertainty", "--agent.uncertainty", "none"),
+                             ("ODE G only", "--buffer.ode_signal", "geometry"),
+                             ("ODE D only", "--buffer.ode_signal", "dynamics")):  # fmt: skip
+        ablated = plan.run_cells(row, "sequoia")[0].argv
+        assert ablated[ablated.index(flag) + 1] == value
+    with pytest.raises(MethodUnavailable, match="SCRATCH.*--pretrain.steps 0"):
+        make_plan(EXPERIMENTS["synthetic"], tmp_path)
+    synthetic = make_plan(EXPERIMENTS["synthetic"], tmp_path, seeds=1, skip_unavailable=True)
+    assert "SCRATCH" not in {r.label for r in synthetic.rows}
+    assert sum("left out" in n for n in synthetic.notes) == 1
     with pytest.raises(MethodUnavailable, match="SAC \\+ ODE.*warm start"):
         make_plan(EXPERIMENTS["sac-ode"], tmp_path)
     sac_ode = make_plan(EXPERIMENTS["sac-ode"], tmp_path, seeds=1, skip_unavailable=True)
     assert [r.label for r in sac_ode.rows] == ["SAC scratch"]  # the warm-started row is left out
-    code = cli.main(["experiment", "ablations", "--root", str(tmp_path / "r")])
+    code = cli.main(["experiment", "synthetic", "--root", str(tmp_path / "r")])
     assert code == 2 and not (tmp_path / "r").exists()
 
 

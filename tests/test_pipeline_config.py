@@ -106,3 +106,24 @@ def test_fields_added_later_leave_earlier_run_directories_resumable(tmp_path):
     assert config_digest(grip) != config_digest(cfg)
     with pytest.raises(ValueError, match="ode_grip_range"):
         run.check(grip)
+
+
+def test_ode_signal_masks_the_other_group_of_the_ode_samples():
+    """Appendix F.4: 'geometry' (ODE G only) hides the dynamics channels of ODE samples,
+    'dynamics' (ODE D only) the geometry channels; the two groups partition the 125."""
+    import numpy as np
+
+    from pia.env.observation import DYNAMICS_INDICES, GEOMETRY_INDICES, LAYOUT, OBS_DIM
+    from pia.pipeline.buffer import obs_masks
+
+    def masks(value):
+        return obs_masks(flags.apply(RunConfig(), {"buffer.ode_signal": value}))
+
+    assert masks("all") == {}
+    np.testing.assert_array_equal(masks("geometry")["ode"], DYNAMICS_INDICES)
+    np.testing.assert_array_equal(masks("dynamics")["ode"], GEOMETRY_INDICES)
+    assert sorted([*GEOMETRY_INDICES, *DYNAMICS_INDICES]) == list(range(OBS_DIM))
+    rays = [c.index for c in LAYOUT if c.name.startswith("ray_")]
+    assert set(rays) <= set(GEOMETRY_INDICES) and 0 in DYNAMICS_INDICES  # speed: dynamics
+    with pytest.raises(ValueError, match="ode_signal"):
+        flags.apply(RunConfig(), {"buffer.ode_signal": "rays"})

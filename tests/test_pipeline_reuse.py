@@ -151,3 +151,16 @@ def test_read_by_pretraining_is_one_definition():
     assert not read_by_pretraining("agent", "max_std")
     assert not read_by_pretraining("agent", "uncertainty")
     assert read_by_pretraining("agent", "discount") and read_by_pretraining("buffer", "size")
+
+
+def test_ode_signal_mask_reaches_stage_b(data, pretrained_source, tmp_path):
+    """`--buffer.ode_signal geometry` (Table 10's ODE G only) is read by stage B: its
+    weights differ from the unmasked run's, and the source's checkpoint is not taken."""
+    b = tmp_path / "b"
+    note = _refusal_note(data, pretrained_source, b, "redwood", "--buffer.ode_signal", "geometry")
+    assert "config.buffer.ode_signal" in note
+    assert (
+        cli.main(["pretrain", *_flags(data, b, "redwood", "--buffer.ode_signal", "geometry")]) == 0
+    )
+    src, own = _arrays(pretrained_source), _arrays(b)
+    assert any(not np.array_equal(src[k], own[k]) for k in src)

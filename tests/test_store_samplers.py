@@ -181,3 +181,33 @@ def test_growing_dataset_refresh(tmp_path):
     assert set(_where(b["obs"])[1][:, 0].tolist()) == {0, 1}
     np.testing.assert_array_equal(ds.episode(1)["obs"], episode(0, 1, 20, 0)[0])
     w.close()
+
+
+@pytest.mark.parametrize("kind", ["transition", "sequence"])
+def test_obs_masks_zero_the_channels_of_one_source_only(two, kind):
+    """Appendix F.4's masks: the 'ode' samples lose channels 3-4 (obs and next_obs), the
+    target's keep everything, and the datasets' own arrays are untouched."""
+    make = (
+        (lambda **kw: TransitionSampler(list(two), n_step=2, **kw))
+        if kind == "transition"
+        else (lambda **kw: SequenceSampler(list(two), horizon=2, **kw))
+    )
+    plain = make().sample(np.random.default_rng(0), 256)
+    masked = make(obs_masks={"ode": [4, 3]}).sample(np.random.default_rng(0), 256)
+    before = np.array(two[0].obs)
+    for key in ("obs", "next_obs") if kind == "transition" else ("obs",):
+        ode = _where(plain[key])[0] == 0  # tag 0: dataset a, source 'ode'
+        assert ode.any() and (~ode).any()
+        np.testing.assert_array_equal(masked[key][ode][..., 3:5], 0.0)
+        assert np.abs(plain[key][ode][..., 3:5]).min() > 0  # they were not zero before
+        np.testing.assert_array_equal(masked[key][ode][..., :3], plain[key][ode][..., :3])
+        np.testing.assert_array_equal(masked[key][ode][..., 5:], plain[key][ode][..., 5:])
+        np.testing.assert_array_equal(masked[key][~ode], plain[key][~ode])
+    for key in plain:
+        if key not in ("obs", "next_obs"):
+            np.testing.assert_array_equal(masked[key], plain[key], err_msg=key)
+    np.testing.assert_array_equal(np.array(two[0].obs), before)
+    with pytest.raises(ValueError, match="source 'sim' is not in the vocabulary"):
+        make(obs_masks={"sim": [3]})
+    with pytest.raises(ValueError, match=r"channels must be in \[0, 6\)"):
+        make(obs_masks={"ode": [6]})

@@ -106,10 +106,6 @@ a little above nominal (reference/sysid.md)."""
 IDENTIFIED_CAR = "reference/sysid_f3_identified.json"
 """The car `cli.py sysid fit` identified from target telemetry (reference/sysid.md);
 relative to the repository root, where `cli.py` runs."""
-_NO_MASK = (
-    "the F.4 masks (pia.env.observation GEOMETRY_INDICES / DYNAMICS_INDICES) are wired to "
-    "no flag of `cli.py run` yet (masking the other group on ODE samples)"
-)
 
 
 def _scaling() -> Experiment:
@@ -153,9 +149,9 @@ EXPERIMENTS: dict[str, Experiment] = {
         Experiment("ablations", "Table 10 (F.4, F.5): ODE signal, sub-task id, uncertainty", (
             replace(_row("pia-ac", "Table 10", model="No ODE (AC)"), label="No ODE (AC)"),
             replace(_row("pia", "Table 10", model="ODE G only"), label="ODE G only",
-                    unavailable=_NO_MASK),
+                    flags=("--buffer.ode_signal", "geometry")),
             replace(_row("pia", "Table 10", model="ODE D only"), label="ODE D only",
-                    unavailable=_NO_MASK),
+                    flags=("--buffer.ode_signal", "dynamics")),
             replace(_row("pia", "Table 10", model="ODE G+D"), label="ODE G+D"),
             replace(_row("pia", "Table 10", model="W/o sub-task id"), label="W/o sub-task id",
                     flags=("--agent.task_conditioning", "none")),

@@ -202,6 +202,16 @@ def track_vocab(cfg: RunConfig) -> list[str]:
     return sorted(set(tracks))
 
 
+def obs_masks(cfg: RunConfig) -> dict[str, np.ndarray]:
+    """The samplers' `obs_masks` of `buffer.ode_signal` (Appendix F.4): {'ode': channels
+    zeroed in ODE samples}, empty for 'all'."""
+    from pia.env.observation import DYNAMICS_INDICES, GEOMETRY_INDICES
+
+    hidden = {"all": None, "geometry": DYNAMICS_INDICES, "dynamics": GEOMETRY_INDICES}
+    channels = hidden[cfg.buffer.ode_signal]
+    return {} if channels is None else {"ode": channels}
+
+
 def offline_sources(cfg: RunConfig) -> tuple[str, ...]:
     """The source ids of B_offline that `cfg.method` trains on: the target simulator alone
     for `TARGET_ONLY` methods (the paper's "AC datasets"), else both."""

@@ -96,6 +96,12 @@ class BufferConfig:
     Appendix B.2's dusty 0.86 and green 0.94 (reference/sysid.md). Bounded to [0.5, 1.2]:
     well beyond any AC surface either way, while the Table 4 tyre model (fitted at nominal
     grip) is not extrapolated to ice or to a grip no surface has."""
+    ode_signal: str = param("all", choices=("all", "geometry", "dynamics"))
+    """What the agent sees of the ODE samples of B_offline (pretraining and the offline half
+    of finetuning batches; target-simulator samples are never masked), Appendix F.4's ODE
+    signal ablation: 'all' (ODE G+D, PIA-MBRL-ODE), 'geometry' (ODE G only: the dynamics
+    channels zeroed) or 'dynamics' (ODE D only: the geometry channels zeroed), by the groups
+    of pia.env.observation.LAYOUT (geometry: gap, rays, out-of-track flag, curvature)."""
     generator: str = param("driver", choices=("driver", "sac", "sac+driver"))
     """'driver': the reference driver with exploration noise (fast, documented alternative);
     'sac': SAC trained per track and dataset (the paper's generator, Section 4.1);
@@ -443,6 +449,7 @@ class RunConfig:
 
 ADDED_FIELDS: dict[tuple[str, str], Any] = {
     ("buffer", "ode_grip_range"): [1.0, 1.0],
+    ("buffer", "ode_signal"): "all",
     **{("agent", name): None for name in PRESET_FIELDS},
 }
 """(section, field) -> its value (as JSON) that reproduces the behaviour before the field

@@ -19,7 +19,14 @@ from typing import TYPE_CHECKING, Any
 import jax
 import numpy as np
 
-from pia.pipeline.buffer import SOURCES, buffer_digest, offline_sources, open_offline, track_vocab
+from pia.pipeline.buffer import (
+    SOURCES,
+    buffer_digest,
+    obs_masks,
+    offline_sources,
+    open_offline,
+    track_vocab,
+)
 from pia.pipeline.config import RunConfig
 from pia.pipeline.rundir import RunDir, config_digest, write_json_atomic
 from pia.progress import Progress
@@ -56,8 +63,9 @@ def sequence_sampler(datasets, cfg: RunConfig, horizon: int):
     from pia.store import SequenceSampler
 
     return SequenceSampler(
-        datasets, horizon, track_vocab=track_vocab(cfg), source_vocab=list(SOURCES)
-    )
+        datasets, horizon, track_vocab=track_vocab(cfg), source_vocab=list(SOURCES),
+        obs_masks=obs_masks(cfg),
+    )  # fmt: skip
 
 
 def provenance(run: RunDir, cfg: RunConfig) -> dict:
@@ -134,7 +142,8 @@ def offline_sampler(datasets, cfg: RunConfig, adapter):
     from pia.store import TransitionSampler
 
     return TransitionSampler(datasets, n_step=1, gamma=adapter.config.gamma,
-                             track_vocab=track_vocab(cfg), source_vocab=list(SOURCES))  # fmt: skip
+                             track_vocab=track_vocab(cfg), source_vocab=list(SOURCES),
+                             obs_masks=obs_masks(cfg))  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,8 @@
 Every sample carries `track_id` and `source_id`, indices into vocabularies (lists of strings)
 that feed the task one-hot of Sec. 3.4. Sampling is uniform over all eligible start positions
 of all datasets together, as if their transitions were pushed into one buffer (Alg. 1, l. 4-6).
+`obs_masks` ({source id: channels}) zeroes those observation channels in that source's
+samples (the ODE signal ablations of Appendix F.4).
 """
 
 from __future__ import annotations
@@ -117,10 +119,25 @@ class _Index:
         return j, g - before
 
 
+def _masks(given, source_vocab: list[str], obs_dim: int) -> dict[str, np.ndarray]:
+    """{source id: observation channels zeroed in its samples}, checked."""
+    out = {}
+    for source, channels in (given or {}).items():
+        if source not in source_vocab:
+            raise ValueError(
+                f"obs_masks: source {source!r} is not in the vocabulary {source_vocab}"
+            )
+        idx = np.asarray(channels, dtype=np.int64).reshape(-1)
+        if len(idx) and not (0 <= idx.min() and idx.max() < obs_dim):
+            raise ValueError(f"obs_masks[{source!r}]: channels must be in [0, {obs_dim})")
+        out[source] = np.unique(idx)
+    return out
+
+
 class _Sampler:
     span: int
 
-    def __init__(self, datasets, track_vocab, source_vocab):
+    def __init__(self, datasets, track_vocab, source_vocab, obs_masks=None):
         self.sources = _as_list(datasets)
         metas = [s.meta for s in self.sources]
         check_mergeable(metas, [s.label for s in self.sources])
@@ -129,6 +146,8 @@ class _Sampler:
         self.source_vocab = _vocab(source_vocab, [m.source_id for m in metas], "source")
         self._track_of = np.array([self.track_vocab.index(m.track_id) for m in metas], np.int32)
         self._source_of = np.array([self.source_vocab.index(m.source_id) for m in metas], np.int32)
+        self.obs_masks = _masks(obs_masks, self.source_vocab, self.meta.obs_dim)
+        self._zeroed = [self.obs_masks.get(m.source_id) for m in metas]
         self._index = _Index.build(self.sources, self.span)
 
     def refresh(self) -> bool:
@@ -155,11 +174,21 @@ class _Sampler:
         return j, off, src, ids
 
     def _blocks(self, src: np.ndarray):
-        """(dataset, slice of the batch) per dataset present; `src` is sorted."""
+        """(dataset index, dataset, slice of the batch) per dataset present; `src` sorted."""
         ks = np.unique(src)
         bounds = np.searchsorted(src, ks), np.searchsorted(src, ks, side="right")
         for k, a, b in zip(ks, *bounds, strict=True):
-            yield self.sources[k], slice(int(a), int(b))
+            yield int(k), self.sources[k], slice(int(a), int(b))
+
+    def _mask(self, k: int, part: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Dataset k's block with the channels of its source's mask set to 0 (its arrays
+        are fancy-indexed copies, never the dataset's own memory)."""
+        zeroed = self._zeroed[k]
+        if zeroed is not None and len(zeroed):
+            for key in ("obs", "next_obs"):
+                if key in part:
+                    part[key][..., zeroed] = 0
+        return part
 
 
 def _stack(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
@@ -179,13 +208,19 @@ class TransitionSampler(_Sampler):
     """
 
     def __init__(
-        self, datasets, n_step: int = 1, gamma: float = 0.99, track_vocab=None, source_vocab=None
+        self,
+        datasets,
+        n_step: int = 1,
+        gamma: float = 0.99,
+        track_vocab=None,
+        source_vocab=None,
+        obs_masks=None,
     ):
         n_step = _check_count("n_step", n_step)
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must be in [0, 1], got {gamma}")
         self.n_step, self.gamma, self.span = int(n_step), float(gamma), 1
-        super().__init__(datasets, track_vocab, source_vocab)
+        super().__init__(datasets, track_vocab, source_vocab, obs_masks)
 
     def sample(self, rng: np.random.Generator, batch_size: int) -> dict[str, np.ndarray]:
         j, off, src, ids = self._draw(rng, batch_size)
@@ -194,20 +229,19 @@ class TransitionSampler(_Sampler):
         steps = np.arange(n)
         powers = self.gamma**steps  # (n,)
         parts = []
-        for ds, rows in self._blocks(src):
+        for k, ds, rows in self._blocks(src):
             t = ix.trans_start[j[rows]] + off[rows]  # (b,) transition row
             o = ix.obs_start[j[rows]] + off[rows]  # (b,) obs row of o_t
             mm = m[rows]
             r_rows = t[:, None] + np.minimum(steps, mm[:, None] - 1)  # (b, n), clipped inside
             r = ds.reward[r_rows].astype(np.float64) * (steps < mm[:, None])  # (b, n)
-            parts.append(
-                {
-                    "obs": ds.obs[o],
-                    "action": ds.action[t],
-                    "reward": (r @ powers).astype(np.float32),
-                    "next_obs": ds.obs[o + mm],
-                }
-            )
+            part = {
+                "obs": ds.obs[o],
+                "action": ds.action[t],
+                "reward": (r @ powers).astype(np.float32),
+                "next_obs": ds.obs[o + mm],
+            }
+            parts.append(self._mask(k, part))
         out = _stack(parts)
         ends = ix.terminated[j] & (off + m == ix.length[j])
         out["discount"] = np.where(ends, 0.0, self.gamma**m).astype(np.float32)
@@ -222,19 +256,20 @@ class SequenceSampler(_Sampler):
     source_id (B,) int32. Episodes shorter than H are skipped.
     """
 
-    def __init__(self, datasets, horizon: int, track_vocab=None, source_vocab=None):
+    def __init__(self, datasets, horizon: int, track_vocab=None, source_vocab=None, obs_masks=None):
         horizon = _check_count("horizon", horizon)
         self.horizon = self.span = int(horizon)
-        super().__init__(datasets, track_vocab, source_vocab)
+        super().__init__(datasets, track_vocab, source_vocab, obs_masks)
 
     def sample(self, rng: np.random.Generator, batch_size: int) -> dict[str, np.ndarray]:
         j, off, src, ids = self._draw(rng, batch_size)
         ix, H = self._index, self.horizon
         parts = []
-        for ds, rows in self._blocks(src):
+        for k, ds, rows in self._blocks(src):
             o = (ix.obs_start[j[rows]] + off[rows])[:, None] + np.arange(H + 1)  # (b, H+1)
             t = (ix.trans_start[j[rows]] + off[rows])[:, None] + np.arange(H)  # (b, H)
-            parts.append({"obs": ds.obs[o], "action": ds.action[t], "reward": ds.reward[t]})
+            part = {"obs": ds.obs[o], "action": ds.action[t], "reward": ds.reward[t]}
+            parts.append(self._mask(k, part))
         out = _stack(parts)
         last = (off + H == ix.length[j])[:, None] & (np.arange(H) == H - 1)  # (B, H)
         out["terminated"] = last & ix.terminated[j][:, None]
