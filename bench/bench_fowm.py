@@ -15,9 +15,9 @@ import time
 import jax
 import numpy as np
 
+from pia.env.actions import ACT_DIM  # the racing env: [steer, throttle, brake]
+from pia.env.observation import OBS_DIM  # its 125 ACGym channels
 from pia.fowm import agent, config, model
-
-OBS_DIM, ACT_DIM = 125, 3  # the racing env: 125 channels, [steer, throttle, brake]
 
 
 def _batches(cfg: config.FOWMConfig, k: int, rng: np.random.Generator) -> dict:

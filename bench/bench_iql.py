@@ -12,9 +12,9 @@ import time
 import jax
 import numpy as np
 
+from pia.env.actions import ACT_DIM  # the racing env: [steer, throttle, brake]
+from pia.env.observation import OBS_DIM  # its 125 ACGym channels
 from pia.iql import agent, config, nets
-
-OBS_DIM, ACT_DIM = 125, 3  # the racing env
 
 
 def bench(name: str, k: int, repeats: int) -> dict:

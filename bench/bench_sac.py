@@ -19,11 +19,11 @@ import gymnasium as gym
 import jax
 import numpy as np
 
+from pia.env.actions import ACT_DIM  # the racing env: [steer, throttle, brake]
+from pia.env.observation import OBS_DIM  # its 125 ACGym channels
 from pia.sac import agent
 from pia.sac.config import SACConfig
 from pia.sac.train import TrainConfig, Trainer
-
-OBS_DIM, ACT_DIM = 125, 3  # the racing env's acgym-125-v1 observation and 3 actions
 
 
 def _batches(rng: np.random.Generator, k: int, b: int) -> dict:

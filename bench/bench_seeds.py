@@ -26,10 +26,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from pia.env.actions import ACT_DIM  # the racing env: [steer, throttle, brake]
+from pia.env.observation import OBS_DIM  # its 125 ACGym channels
 from pia.store import Dataset, DatasetMeta, DatasetWriter, SequenceSampler
 from pia.tdmpc2 import agent, seeds
 
-OBS_DIM, ACT_DIM = 125, 3
 TRACKS, SOURCES = ["alder", "oval"], ["ode", "target"]
 
 

@@ -27,10 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
+from pia.env.actions import ACT_DIM  # the racing env: [steer, throttle, brake]
+from pia.env.observation import OBS_DIM  # its 125 ACGym channels
 from pia.store import Dataset, DatasetMeta, DatasetWriter, SequenceSampler, TransitionSampler
 from pia.store.schema import Counts, field_table, npy_header, write_manifest
 
-OBS_DIM, ACT_DIM = 125, 3
 HORIZON = 3  # Table 18: sequences of H + 1 = 4 observations
 
 

@@ -17,11 +17,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pia.env.actions import ACT_DIM  # the racing env: [steer, throttle, brake]
+from pia.env.observation import OBS_DIM  # its 125 ACGym channels
 from pia.tdmpc2 import agent, config
 from pia.tdmpc2 import world_model as wm
 from pia.tdmpc2.planner import plan
-
-OBS_DIM, ACT_DIM = 125, 3  # the racing env: 125 channels, [steer, throttle, brake]
 
 
 def _mlp_init(key, dims):

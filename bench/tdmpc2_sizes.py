@@ -21,9 +21,10 @@ import time
 import jax
 import numpy as np
 
+from pia.env.actions import ACT_DIM  # the racing env: [steer, throttle, brake]
+from pia.env.observation import OBS_DIM  # its 125 ACGym channels
 from pia.tdmpc2 import agent, config
 
-OBS_DIM, ACT_DIM = 125, 3
 WIDTHS = {"16/32/16": (16, 32, 16), "32/64/32": (32, 64, 32), "64/128/64": (64, 128, 64),
           "128/256/128": (128, 256, 128)}  # fmt: skip
 POPULATIONS = {"256x4": (256, 4), "512x6": (512, 6)}

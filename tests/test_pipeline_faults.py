@@ -146,7 +146,9 @@ def healthy(tmp_path_factory):
     """A run directory (external buffer) with a real pretrained checkpoint of the tiny agent."""
     import jax
 
-    from pia.pipeline.pretrain import ACT_DIM, OBS_DIM, agent_config, provenance
+    from pia.env.actions import ACT_DIM
+    from pia.env.observation import OBS_DIM
+    from pia.pipeline.pretrain import agent_config, provenance
     from pia.tdmpc2 import agent
 
     root = tmp_path_factory.mktemp("healthy")

@@ -41,6 +41,9 @@ class ActionConfig:
                 raise ValueError(f"ActionConfig.{name} must be finite, got {value!r}")
 
 
+ACT_DIM = 3
+"""[steer, throttle, brake]: the action's size (Appendix B.3)."""
+
 ACTION_SEMANTICS = "acgym-delta-v1"
 """Name of this action convention in dataset manifests (pia.store `action_semantics`):
 [steer, throttle, brake] deltas in [-1, 1] on the held control, as above."""

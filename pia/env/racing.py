@@ -35,7 +35,7 @@ def observation_space() -> gymnasium.spaces.Box:
 
 def action_space() -> gymnasium.spaces.Box:
     """[steer, throttle, brake], each in [-1, 1] (Appendix B.3)."""
-    return gymnasium.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    return gymnasium.spaces.Box(-1.0, 1.0, (act.ACT_DIM,), np.float32)
 
 
 def make_config(config: EnvConfig | None = None, **overrides: Any) -> EnvConfig:

@@ -19,6 +19,8 @@ from typing import TYPE_CHECKING, Any
 import jax
 import numpy as np
 
+from pia.env.actions import ACT_DIM
+from pia.env.observation import OBS_DIM
 from pia.pipeline.buffer import (
     SOURCES,
     buffer_digest,
@@ -33,8 +35,6 @@ from pia.progress import Progress
 
 if TYPE_CHECKING:
     from pia.pipeline.methods import AgentAdapter
-
-OBS_DIM, ACT_DIM = 125, 3
 
 
 def agent_config(cfg: RunConfig):

@@ -22,9 +22,11 @@ import jax
 import numpy as np
 
 from pia import checkpoint
+from pia.env.actions import ACT_DIM
+from pia.env.observation import OBS_DIM
 from pia.pipeline.config import RunConfig
 from pia.pipeline.finetune import episode_seed, episode_summary, make_env
-from pia.pipeline.pretrain import ACT_DIM, OBS_DIM, namespaced
+from pia.pipeline.pretrain import namespaced
 from pia.pipeline.rundir import RunDir, config_digest, write_json_atomic
 from pia.progress import Progress
 
