@@ -10,6 +10,8 @@ with a stratified-bootstrap interval and, with 4 or more runs, the IQM.
     ROOT/tables/<experiment>/<experiment>.md   per-task tables (Table 7 layout), summaries
     ROOT/tables/<experiment>/<experiment>.csv  one line per (task, row, metric)
     ROOT/tables/<experiment>/per_seed.csv      one line per (task, row, seed): raw metrics
+    ROOT/tables/<experiment>/orderings.csv     PIA-MBRL-ODE against each row
+                                               (pia.experiments.orderings)
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from pia.experiments.methods import METHODS
+from pia.experiments.orderings import markdown as ordering_markdown
+from pia.experiments.orderings import orderings
 from pia.experiments.paper import paper_value
 from pia.experiments.plan import Cell, Plan
 from pia.experiments.runner import DONE, cell_state
@@ -102,13 +106,20 @@ def aggregate(plan: Plan, out: Path | None = None, reps: int = 2000) -> dict:
         lines.append("")
     for table, key in plan.experiment.summaries:
         lines += _summary(plan, data, table, key, reps)
+    order = orderings(plan, data, reps=reps)
+    lines += ordering_markdown(order)
     md = out / f"{plan.experiment.name}.md"
     md.write_text("\n".join(lines) + "\n")
     path_csv = out / f"{plan.experiment.name}.csv"
     _write_csv(path_csv, csv_rows)
     path_seeds = out / "per_seed.csv"
     _write_csv(path_seeds, seed_rows, ["task", "row", "seed", *METRICS])
-    return {"files": [str(md), str(path_csv), str(path_seeds)], "rows": csv_rows}
+    files = [str(md), str(path_csv), str(path_seeds)]
+    if order:
+        path_order = out / "orderings.csv"
+        _write_csv(path_order, order)
+        files.append(str(path_order))
+    return {"files": files, "rows": csv_rows, "orderings": order}
 
 
 def _summary(plan: Plan, data: dict, table: str, key: str, reps: int) -> list[str]:
