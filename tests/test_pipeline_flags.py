@@ -16,6 +16,7 @@ BAD = [
     ("--buffer.sim_tracks", ["nowhere"], "not a loadable track"),
     ("--buffer.ode_tracks", ["redwood", "redwood"], "repeats"),
     ("--buffer.ode_dynamics", ["warp"], "choose one of"),
+    ("--buffer.ode_signal", ["rays"], "choose one of"),
     ("--buffer.ode_params", ["no/such/params.json"], "not a readable parameter file"),
     ("--buffer.ode_grip_range", ["1.05", "0.8"], "must be LO HI with LO <= HI"),
     ("--buffer.ode_grip_range", ["0.3", "1.0"], "entry 0.3: must be a finite number in [0.5, 1.2]"),
