@@ -111,3 +111,15 @@ def test_aggregate_writes_the_orderings_of_finished_cells(tmp_path):
     assert "## Orderings: PIA-MBRL-ODE against each row" in md
     with open(tmp_path / "tables" / "rq1" / "orderings.csv") as f:
         assert len(list(csv.DictReader(f))) == len(out["orderings"])
+
+
+def test_orderings_plot(tmp_path):
+    pytest.importorskip("matplotlib")
+    from pia.experiments.plots import plot_orderings
+
+    assert plot_orderings([], tmp_path, "none") == []
+    rows = [{"task": t, "metric": m, "other": "FOWM", "p_improvement": 0.7, "ci_low": 0.4,
+             "ci_high": 1.0, "paper": d} for t, d in (("oval", "better"), ("all tasks", ""))
+            for m in ("best_lap_s", "failures")]  # fmt: skip
+    (path,) = plot_orderings(rows, tmp_path, "rq1")
+    assert path.endswith("orderings.png") and (tmp_path / "orderings.png").stat().st_size > 1000

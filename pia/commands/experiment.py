@@ -58,9 +58,11 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     files = list(tables["files"])
     if not args.no_plots:
         try:
-            from pia.experiments.plots import plot
+            from pia.experiments.plots import plot, plot_orderings
 
             files += plot(plan, tables["rows"])
+            out = plan.root / "tables" / exp.name
+            files += plot_orderings(tables["orderings"], out, f"{exp.name} ({plan.preset})")
         except ImportError:
             print("matplotlib is not installed: tables only (pip install 'pia[plot]')")
     print((plan.root / "tables" / exp.name / f"{exp.name}.md").read_text())

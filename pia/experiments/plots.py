@@ -6,6 +6,9 @@ ROOT/tables/<experiment>/curves-<task>.png    episode return per finetuning epis
                                               mean over seeds, band = 95 % interval
 ROOT/tables/<experiment>/failures-<task>.png  crash and low-speed end points of every
                                               seed on the track map, one panel per row
+ROOT/tables/<experiment>/orderings.png        P(PIA-MBRL-ODE better) with its interval per
+                                              task and row, one panel per metric, coloured
+                                              by the paper's direction (pia.experiments.orderings)
 """
 
 from __future__ import annotations
@@ -95,6 +98,42 @@ def plot(plan: Plan, rows: list[dict], out: Path | None = None) -> list[str]:
         fig.suptitle(f"failure locations, all seeds: {task.name}")
         files.append(_save(fig, out / f"failures-{task.name}.png", plt))
     return files
+
+
+PAPER_COLOURS = {"better": "C2", "worse": "C3", "tie": "0.5", "n/a": "0.5", "": "k"}
+"""Colour of a comparison by the paper's direction: green where the paper has PIA-MBRL-ODE
+ahead, red where behind, grey for a tie or no value, black for 'all tasks'."""
+
+
+def plot_orderings(order: list[dict], out: Path, title: str) -> list[str]:
+    """orderings.png from pia.experiments.orderings rows (none: no file): a point per (task,
+    row compared) at P(better), a line for its interval, the 0.5 of a tie dashed."""
+    if not order:
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    metrics = list(dict.fromkeys(r["metric"] for r in order))
+    names = dict((k, c) for c, k in COLUMNS[1:])
+    fig, axes = plt.subplots(1, len(metrics), figsize=(3.6 * len(metrics), 0.8 + 0.28 * len(
+        [r for r in order if r["metric"] == metrics[0]])), sharey=True, squeeze=False)  # fmt: skip
+    for ax, key in zip(axes[0], metrics, strict=True):
+        rows = [r for r in order if r["metric"] == key]
+        y = np.arange(len(rows))[::-1]
+        for yi, r in zip(y, rows, strict=True):
+            colour = PAPER_COLOURS.get(r["paper"], "0.5")
+            ax.plot([r["ci_low"], r["ci_high"]], [yi, yi], color=colour, lw=2)
+            ax.plot([r["p_improvement"]], [yi], "o", color=colour, ms=4)
+        ax.axvline(0.5, color="k", ls="--", lw=0.8)
+        ax.set_xlim(-0.05, 1.05)
+        ax.set_yticks(y, [f"{r['task']}: {r['other']}" for r in rows], fontsize=7)
+        ax.set_title(names.get(key, key), fontsize=8)
+        ax.set_xlabel("P(better)", fontsize=7)
+    fig.suptitle(f"{title}: green = the paper has it ahead, red = behind, grey = tie", fontsize=9)
+    fig.tight_layout()
+    return [_save(fig, out / "orderings.png", plt)]
 
 
 def _save(fig, path: Path, plt) -> str:
