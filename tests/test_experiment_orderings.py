@@ -101,6 +101,12 @@ def test_aggregate_writes_the_orderings_of_finished_cells(tmp_path):
         (cell.run_dir / "report").mkdir()
         (cell.run_dir / "report" / "appendix_e.csv").write_text("metric\n")
         (cell.run_dir / "cell.json").write_text(json.dumps({"id": cell.id}))
+        driver_laps = [[69.35]] if cell.task == "oval" else [[]]  # redwood: no lap in the cap
+        driver = [{"reason": "time_limit", "lap_times_s": t} for t in driver_laps]
+        (cell.run_dir / "baselines.json").write_text(json.dumps({"reference driver": driver}))
+        (cell.run_dir / "config.json").write_text(
+            json.dumps({"finetune": {"max_episode_steps": 2500}})
+        )
     out = aggregate(plan, reps=200)
     rows = {(r["task"], r["metric"]): r for r in out["orderings"] if r["other"] == "FOWM"}
     assert rows[("oval", "best_lap_s")]["verdict"] == "holds"
@@ -109,6 +115,9 @@ def test_aggregate_writes_the_orderings_of_finished_cells(tmp_path):
     assert rows[("all tasks", "best_lap_s")]["seeds"] == 6
     md = (tmp_path / "tables" / "rq1" / "rq1.md").read_text()
     assert "## Orderings: PIA-MBRL-ODE against each row" in md
+    oval, redwood = md.split("## redwood")[0], md.split("## redwood")[1].split("## Table 1")[0]
+    note = "times no lap of redwood within the finetuning episode cap (2500 steps = 100 s)"
+    assert note in redwood and "reference driver" not in oval
     with open(tmp_path / "tables" / "rq1" / "orderings.csv") as f:
         assert len(list(csv.DictReader(f))) == len(out["orderings"])
 

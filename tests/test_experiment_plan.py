@@ -259,3 +259,26 @@ def test_cells_of_another_experiment_lend_their_stage_b(tmp_path):
     # a finished cell keeps its own stage B (rq1 replanned: no reuse added to the done oval)
     again = make_plan(EXPERIMENTS["rq1"], tmp_path, methods=("pia",), seeds=2, tasks=("oval",))
     assert all("--reuse-pretrained" not in c.argv for c in again.run_cells("PIA-MBRL-ODE", "oval"))
+
+
+def test_tasks_get_an_episode_cap_that_lets_a_lap_be_timed(tmp_path):
+    """The reference driver's lap from rest takes 101.6 s on redwood and 118.5 s on sequoia
+    (target simulator): the default preset's 100 s is raised to MIN_EPISODE_S there, the oval
+    keeps it, and a preset with longer episodes (paper: 600 s) is left alone."""
+    from pia.experiments.definitions import MIN_EPISODE_S
+
+    def caps(preset):
+        plan = make_plan(EXPERIMENTS["rq1"], tmp_path, preset=preset, methods=("pia",), seeds=1)
+        out = {}
+        for c in (c for c in plan.cells if c.kind == "run"):
+            a = c.argv
+            flag = "--finetune.max_episode_steps"
+            out[c.task] = int(a[a.index(flag) + 1]) if flag in a else None
+        return out
+
+    assert caps("default") == {"oval": None, "redwood": 3750, "sequoia": 4500}
+    assert MIN_EPISODE_S == {"redwood": 150.0, "sequoia": 180.0}
+    assert caps("paper") == {"oval": None, "redwood": None, "sequoia": None}
+    tiny = make_plan(EXPERIMENTS["tiny"], tmp_path, seeds=1)  # its own flags: 30 steps
+    run = next(c for c in tiny.cells if c.kind == "run").argv
+    assert run[run.index("--finetune.max_episode_steps") + 1] == "30"

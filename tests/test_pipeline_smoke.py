@@ -97,6 +97,8 @@ def test_smoke_pipeline_end_to_end_and_resume(tmp_path, interrupt):
         assert {"config_sha256", "buffer_sha256", "track_vocab"} <= set(meta), name
     table = (run_dir / "report" / "appendix_e.md").read_text()
     assert "Best Lap (s)" in table and "Miles per Failure" in table
+    # smoke episodes are far shorter than a lap: the report says best lap cannot be measured
+    assert "Note: the reference driver times no lap of redwood" in table
     # the baseline rows drive the agent's episodes' starts (seeds), one episode each
     baselines = json.loads((run_dir / "baselines.json").read_text())
     assert set(baselines) == {"random policy", "reference driver"}

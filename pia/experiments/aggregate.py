@@ -63,6 +63,34 @@ def _fmt(key: str, s: dict) -> str:
     return text + (f" ({s['n_finite']}/{s['n']})" if s["n_finite"] < s["n"] else "")
 
 
+def _driver_note(plan: Plan, task: str) -> str:
+    """pia.pipeline.report.no_lap_note where the reference driver, run on the same starts in
+    a finished cell of `task` (its baselines.json), times no lap within the episode cap."""
+    import json
+
+    from pia.pipeline.report import no_lap_note
+
+    for cell in (c for c in plan.cells if c.kind == "run" and c.task == task):
+        path = cell.run_dir / "baselines.json"
+        if cell_state(cell) != DONE or not path.exists():
+            continue
+        try:
+            driver = json.loads(path.read_text()).get("reference driver")
+            config = json.loads((cell.run_dir / "config.json").read_text())
+            steps = int(config["finetune"]["max_episode_steps"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if driver is None:
+            continue
+        laps = sum(len(e.get("lap_times_s") or ()) for e in driver)
+        return "" if laps else no_lap_note(_track_of_task(plan, task), steps)
+    return ""
+
+
+def _track_of_task(plan: Plan, task: str) -> str:
+    return next(t.track for t in plan.tasks if t.name == task)
+
+
 def _paper_model(plan: Plan, label: str) -> tuple[str, str]:
     return next(r.paper for r in plan.rows if r.label == label)
 
@@ -81,8 +109,9 @@ def aggregate(plan: Plan, out: Path | None = None, reps: int = 2000) -> dict:
     csv_rows, seed_rows = [], []
     header = [c for c, _ in COLUMNS]
     for task in plan.tasks:
-        lines += [f"## {task.name} (paper: {task.paper})", "",
-                  "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]  # fmt: skip
+        lines += [f"## {task.name} (paper: {task.paper})", ""]
+        lines += [f"Note: {n}", ""] if (n := _driver_note(plan, task.name)) else []
+        lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         for row in plan.rows:
             per_seed = data[(row.label, task.name)]
             cells = [row.label]

@@ -66,6 +66,10 @@ class Task:
     """The paper's task it stands for ('IND', 'SIL green'), the key of its reference values."""
     family: str = "builtin"
     """'builtin' (built-in splits) or 'paper' (real circuits; needs $PIA_TRACKS_DIR)."""
+    min_episode_s: float = 0.0
+    """Shortest finetuning episode that lets a lap be timed here: a preset with a shorter
+    cap gets `--finetune.max_episode_steps` raised to it (0: the preset's cap). See
+    MIN_EPISODE_S."""
 
     @property
     def name(self) -> str:
@@ -95,9 +99,23 @@ def _row(method: str, table: str = "Table 7", **kw) -> Row:
     return Row(m.label, method, kw.pop("data", data), paper=(table, kw.pop("model", m.label)), **kw)
 
 
-_BUILTIN = (Task("oval", paper="IND"), Task("redwood", paper="RBR"), Task("sequoia", paper="SIL"))
+MIN_EPISODE_S = {"redwood": 150.0, "sequoia": 180.0}
+"""Finetuning episode floor per built-in track, s: ~1.45x the reference driver's lap from
+rest in the target simulator (`cli.py drive --track T --dynamics target --laps 1`, 2026-12-15:
+oval 69.35 s, redwood 101.62 s, sequoia 118.48 s; sequoia's dusty surface ~7 % slower), as
+the `default` preset's 100 s is 1.44x the oval's. With 100 s the driver itself times no lap
+of redwood (3,950 of 4,075 m) or sequoia (4,417 of 5,478 m): every method's best lap there
+would be 'Fail' by construction (reference/experiments.md, Results)."""
+
+
+def _builtin(track: str, surface: str = "optimal", paper: str = "") -> Task:
+    return Task(track, surface, paper, min_episode_s=MIN_EPISODE_S.get(track, 0.0))
+
+
+_BUILTIN = (_builtin("oval", paper="IND"), _builtin("redwood", paper="RBR"),
+            _builtin("sequoia", paper="SIL"))  # fmt: skip
 _PAPER = tuple(Task(c, paper=c, family="paper") for c in ("IND", "RBR", "SIL"))
-_SIL = Task("sequoia", paper="SIL")
+_SIL = _builtin("sequoia", paper="SIL")
 _MAIN = tuple(_row(m) for m in ("iql", "sac", "fowm", "pia-ac", "pia"))
 _SUMMARIES = (("Table 1", "best_lap_s"), ("Table 2", "miles_per_failure"))
 GRIP_FAMILY = ("0.8", "1.05")
@@ -134,7 +152,8 @@ EXPERIMENTS: dict[str, Experiment] = {
                    _MAIN, _BUILTIN + _PAPER, summaries=_SUMMARIES),
         Experiment("surfaces", "Table 2 / Table 7 (F.1): green and dusty surfaces",
                    tuple(_row(m) for m in ("fowm", "pia-ac", "pia")),
-                   (Task("sequoia", "green", "SIL green"), Task("sequoia", "dusty", "SIL dusty")),
+                   (_builtin("sequoia", "green", "SIL green"),
+                    _builtin("sequoia", "dusty", "SIL dusty")),
                    summaries=_SUMMARIES),
         _scaling(),
         Experiment("synthetic", "Table 9 (F.3): synthetic-only pretraining", (
@@ -181,7 +200,7 @@ EXPERIMENTS: dict[str, Experiment] = {
             Row("ODE identified", "pia",
                 Data(ode_flags=("--buffer.ode_params", IDENTIFIED_CAR), ode_tag="sysid"),
                 paper=("Table 7", "PIA-MBRL-ODE")),
-        ), (Task("sequoia", "dusty", "SIL dusty"), Task("sequoia", "green", "SIL green"),
+        ), (_builtin("sequoia", "dusty", "SIL dusty"), _builtin("sequoia", "green", "SIL green"),
             _SIL)),
         Experiment("tiny", "test experiment: PIA-MBRL-ODE on redwood, smoke preset, smaller",
                    (_row("pia", data=Data(sim="1T", ode="redwood")),),

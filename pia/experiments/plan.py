@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import zlib
 from dataclasses import dataclass, field
@@ -130,6 +131,20 @@ def _buffer_generator(preset: str, data_flags: list[str]) -> str:
 
     presets = builtin_presets()
     return presets[preset].buffer.generator if preset in presets else "driver"
+
+
+def _episode_flags(task: Task, preset: str) -> list[str]:
+    """`--finetune.max_episode_steps` raising the preset's cap to `task.min_episode_s` (none
+    when the preset's is long enough; the experiment's and row's flags still win)."""
+    if not task.min_episode_s:
+        return []
+    from pia.commands.pipeline import builtin_presets
+    from pia.dynamics.protocol import CONTROL_DT_S
+
+    steps = math.ceil(task.min_episode_s / CONTROL_DT_S - 1e-9)
+    presets = builtin_presets()
+    cap = presets[preset].finetune.max_episode_steps if preset in presets else 0
+    return ["--finetune.max_episode_steps", str(steps)] if steps > cap else []
 
 
 def _dataset_seed(seed: int, source: str, track: str, dynamics: str) -> int:
@@ -282,6 +297,7 @@ def make_plan(
                         entries.append(rel if frac >= 1.0 else f"{rel}:{frac:g}")
                 argv = [*method_command(row.method), "--preset", preset,
                         "--finetune.track", task.track, "--finetune.surface", task.surface,
+                        *_episode_flags(task, preset),
                         "--buffer.sim_tracks", "--buffer.ode_tracks", "--buffer.datasets",
                         *entries, *exp.flags, *row.flags]  # fmt: skip
                 same = [a.replace(f"/seed-{seed}/", "/") if a in entries else a for a in argv]

@@ -44,12 +44,14 @@ def table_rows(model: str, metrics: dict, offline: bool = False) -> list[str]:
     ]
 
 
-def write_tables(out: Path, rows: list[list[str]]) -> tuple[Path, Path]:
+def write_tables(out: Path, rows: list[list[str]], notes: list[str] = ()) -> tuple[Path, Path]:
+    """appendix_e.md (the table, then `notes` as lines below it) and appendix_e.csv."""
     out.mkdir(parents=True, exist_ok=True)
     header = [c for c, _ in COLUMNS]
     md = out / "appendix_e.md"
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
+    lines += [""] + [f"Note: {n}" for n in notes] if notes else []
     md.write_text("\n".join(lines) + "\n")
     path_csv = out / "appendix_e.csv"
     with open(path_csv, "w", newline="") as f:
@@ -142,6 +144,18 @@ def plot_run(run: RunDir, curves: dict[str, list[dict]], out: Path, track_name: 
     return written
 
 
+def no_lap_note(track: str, max_episode_steps: int) -> str:
+    """What a report says when the reference driver times no lap in the episode cap: the
+    best lap and the first success cannot be measured on this task, for any method."""
+    from pia.dynamics.protocol import CONTROL_DT_S
+
+    return (f"the reference driver times no lap of {track} within the finetuning episode cap "
+            f"({max_episode_steps} steps = {max_episode_steps * CONTROL_DT_S:g} s), so no "
+            "method's best lap or first success can be measured here; raise "
+            "--finetune.max_episode_steps above its lap from rest (`cli.py drive --track "
+            f"{track} --dynamics target --laps 1`)")  # fmt: skip
+
+
 def report(run: RunDir, plots: bool = True, baselines: bool = True) -> dict:
     """Write RUN/report/: appendix_e.md/.csv (one row per method with episodes here, in Table
     7's order, then a random policy's and the reference driver's on the same task),
@@ -164,12 +178,15 @@ def report(run: RunDir, plots: bool = True, baselines: bool = True) -> dict:
         label = f"{LABELS[method]} ({task})"
         table[label] = {"method": method, **episode_metrics(eps)}
         rows.append(table_rows(label, table[label], offline=method == "iql"))
+    notes = []
     if baselines:
         for name, eps in baseline_summaries(run, cfg).items():
             label = f"{name} (same task)"
             table[label] = episode_metrics(eps)
             rows.append(table_rows(label, table[label]))
-    md, path_csv = write_tables(run.report, rows)
+            if name == "reference driver" and not table[label]["laps"]:
+                notes.append(no_lap_note(cfg.finetune.track, cfg.finetune.max_episode_steps))
+    md, path_csv = write_tables(run.report, rows, notes)
     write_json_atomic(run.report / "methods.json", table)
     files = [md, path_csv, run.report / "methods.json"]
     # the plots follow the main method (PIA-MBRL-ODE when present; IQL's episodes are an
@@ -182,4 +199,4 @@ def report(run: RunDir, plots: bool = True, baselines: bool = True) -> dict:
         except ImportError:
             print("matplotlib is not installed: tables only (pip install 'pia[plot]')")
     main = table[f"{LABELS[order[0]]} ({task})"]
-    return {"metrics": main, "rows": table, "files": [str(p) for p in files]}
+    return {"metrics": main, "rows": table, "files": [str(p) for p in files], "notes": notes}
