@@ -282,3 +282,21 @@ def test_tasks_get_an_episode_cap_that_lets_a_lap_be_timed(tmp_path):
     tiny = make_plan(EXPERIMENTS["tiny"], tmp_path, seeds=1)  # its own flags: 30 steps
     run = next(c for c in tiny.cells if c.kind == "run").argv
     assert run[run.index("--finetune.max_episode_steps") + 1] == "30"
+
+
+def test_a_longer_episode_cap_takes_the_finished_cells_stage_b(tmp_path):
+    """rq1's redwood cells finished with 100 s episodes; with the longer cap they are new
+    cells whose stage B (which does not read finetune.*) is taken from the finished ones,
+    PIA-MBRL-AC's too (method 'pia' on the command line, 'pia-ac' as a row)."""
+    rq1 = EXPERIMENTS["rq1"]
+    short = replace(rq1, tasks=tuple(replace(t, min_episode_s=0.0) for t in rq1.tasks))
+    kw = dict(methods=("pia-ac", "fowm"), seeds=1, tasks=("redwood",), preset="default")
+    old = make_plan(short, tmp_path, **kw)
+    for c in (c for c in old.cells if c.kind == "run"):
+        _finish(c)
+    new = make_plan(rq1, tmp_path, **kw)
+    for row in ("PIA-MBRL-AC", "FOWM"):
+        (before,), (after,) = old.run_cells(row, "redwood"), new.run_cells(row, "redwood")
+        assert before.id != after.id
+        assert after.argv[after.argv.index("--reuse-pretrained") + 1] == str(before.run_dir)
+        assert after.after == ()

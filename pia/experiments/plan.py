@@ -67,7 +67,7 @@ class Cell:
     @property
     def method(self) -> str:
         """The pipeline method its command runs (`--method`, else 'pia')."""
-        return self.argv[self.argv.index("--method") + 1] if "--method" in self.argv else "pia"
+        return _method_of(self.argv)
 
     def episodes(self) -> list[dict]:
         """The stage C episode summaries of a run cell, in order, from where its method
@@ -308,7 +308,7 @@ def make_plan(
                 after: tuple[str, ...] = ()
                 if row.method != "sac":  # stage B is the same for every task with these slots
                     data_tracks = frozenset(t for _, t, _, _ in specs)
-                    key = (row.method, pretraining_argv(full), data_tracks | {task.track})
+                    key = (_method_of(full), pretraining_argv(full), data_tracks | {task.track})
                     if key not in owners:
                         owners[key] = _finished_donor(donors, key, data_tracks, cid) or cid
                     owner = owners[key]
@@ -351,6 +351,13 @@ def pretraining_argv(argv: list[str] | tuple[str, ...]) -> tuple[str, ...]:
     return tuple(out)
 
 
+def _method_of(argv) -> str:
+    """The pipeline method a `cli.py run` command runs (`--method`, else 'pia'; PIA-MBRL-AC
+    is 'pia' without ODE data), as `Cell.method`."""
+    argv = list(argv)
+    return argv[argv.index("--method") + 1] if "--method" in argv else "pia"
+
+
 def finished_run_cells(root: Path) -> dict[tuple, list[tuple[str, str]]]:
     """Finished run cells under ROOT/cells, of every experiment sharing the root:
     (method, `pretraining_argv`) -> [(finetuning track, cell id)], from their cell.json."""
@@ -361,7 +368,7 @@ def finished_run_cells(root: Path) -> dict[tuple, list[tuple[str, str]]]:
             track = argv[argv.index("--finetune.track") + 1]
         except (OSError, ValueError, KeyError, IndexError, TypeError):
             continue  # unreadable: its cell is redone, never a donor
-        method = argv[argv.index("--method") + 1] if "--method" in argv else "pia"
+        method = _method_of(argv)
         cid = str(path.parent.relative_to(root))
         out.setdefault((method, pretraining_argv(argv)), []).append((track, cid))
     return out
