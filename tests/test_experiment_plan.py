@@ -300,3 +300,20 @@ def test_a_longer_episode_cap_takes_the_finished_cells_stage_b(tmp_path):
         assert before.id != after.id
         assert after.argv[after.argv.index("--reuse-pretrained") + 1] == str(before.run_dir)
         assert after.after == ()
+
+
+def test_preset_episodes_plans_the_cells_without_the_floor(tmp_path, capsys):
+    """`--preset-episodes`: the plan of the first rounds (100 s on redwood), under its own
+    name, so its tables do not overwrite the floor's."""
+    argv = ["experiment", "rq1", "--preset", "default", "--methods", "pia", "--tasks",
+            "redwood", "--seeds", "1", "--root", str(tmp_path), "--status"]  # fmt: skip
+    assert cli.main([*argv, "--preset-episodes"]) == 0
+    assert "experiment rq1-preset-episodes" in capsys.readouterr().out
+    assert cli.main(argv) == 0
+    capsys.readouterr()
+    rq1 = EXPERIMENTS["rq1"]
+    short = replace(rq1, tasks=tuple(replace(t, min_episode_s=0.0) for t in rq1.tasks))
+    kw = dict(methods=("pia",), seeds=1, tasks=("redwood",), preset="default")
+    (old,), (new,) = (make_plan(e, tmp_path, **kw).run_cells("PIA-MBRL-ODE", "redwood")
+                      for e in (short, rq1))  # fmt: skip
+    assert "--finetune.max_episode_steps" not in old.argv and old.id != new.id

@@ -19,6 +19,11 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.name not in EXPERIMENTS:
         raise ValueError(f"experiment {args.name!r}: choose one of {sorted(EXPERIMENTS)}")
     exp = EXPERIMENTS[args.name]
+    if args.preset_episodes:  # the cells of the first rounds, before tasks had a floor
+        from dataclasses import replace
+
+        tasks = tuple(replace(t, min_episode_s=0.0) for t in exp.tasks)
+        exp = replace(exp, name=f"{exp.name}-preset-episodes", tasks=tasks)
     if args.attempts < 1:
         raise ValueError(f"--attempts {args.attempts}: must be >= 1")
     preset = args.preset or exp.preset
@@ -95,6 +100,10 @@ def register(subparsers) -> None:
         action="store_true",
         help="leave out rows that cannot run yet (with a note) instead of stopping",
     )
+    p.add_argument("--preset-episodes", action="store_true", help="keep the preset's "
+                   "finetuning episode cap on every task (no Task.min_episode_s floor; tables "
+                   "in tables/NAME-preset-episodes): the cells run before the floor existed, "
+                   "e.g. rq1's first redwood round with 100 s episodes")  # fmt: skip
     p.add_argument("--status", action="store_true", help="report cells done / running / "
                    "failed / left and an ETA; run nothing")  # fmt: skip
     p.add_argument("--report-only", action="store_true", help="tables and plots of the "
