@@ -317,3 +317,14 @@ def test_preset_episodes_plans_the_cells_without_the_floor(tmp_path, capsys):
     (old,), (new,) = (make_plan(e, tmp_path, **kw).run_cells("PIA-MBRL-ODE", "redwood")
                       for e in (short, rq1))  # fmt: skip
     assert "--finetune.max_episode_steps" not in old.argv and old.id != new.id
+
+
+def test_rows_filter_by_label(tmp_path):
+    plan = make_plan(EXPERIMENTS["ablations"], tmp_path, seeds=1,
+                     rows=("W/o uncertainty", "ODE G+D"))  # fmt: skip
+    assert [r.label for r in plan.rows] == ["ODE G+D", "W/o uncertainty"]  # table order
+    with pytest.raises(ValueError, match=r"--rows \['W/o brakes'\]: not in experiment"):
+        make_plan(EXPERIMENTS["ablations"], tmp_path, rows=("W/o brakes",))
+    argv = ["experiment", "ablations", "--rows", "ODE G+D", "--seeds", "1", "--status",
+            "--root", str(tmp_path)]  # fmt: skip
+    assert cli.main(argv) == 0

@@ -34,6 +34,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         exp, root, preset=preset, seeds=args.seeds, methods=tuple(args.methods or ()),
         gpus_per_cell=args.gpus_per_cell, cpus_per_cell=args.cpus_per_cell,
         skip_unavailable=args.skip_unavailable, tasks=tuple(args.tasks or ()),
+        rows=tuple(args.rows or ()),
     )  # fmt: skip
     if args.status:
         print(format_status(plan, status(plan)))
@@ -93,6 +94,8 @@ def register(subparsers) -> None:
     p.add_argument("--preset", default=None, help="run preset of every cell (default: the "
                    "experiment's)")  # fmt: skip
     p.add_argument("--methods", nargs="*", default=None, help="only the rows of these methods")
+    p.add_argument("--rows", nargs="*", default=None, help="only the rows of these labels "
+                   "(as in the tables: 'W/o uncertainty' ...)")  # fmt: skip
     p.add_argument("--tasks", nargs="*", default=None, help="only these tasks (names as in "
                    "the tables: oval, redwood, sequoia-dusty, IND ...)")  # fmt: skip
     p.add_argument(

@@ -208,11 +208,12 @@ def make_plan(
     cpus_per_cell: float = 1.0,
     skip_unavailable: bool = False,
     tasks: tuple[str, ...] = (),
+    rows: tuple[str, ...] = (),
 ) -> Plan:
-    """The cells of `exp` (its preset and seeds unless given; only the rows of `methods`
-    and the tasks named in `tasks` if given). MethodUnavailable or ValueError before any
-    work when a row cannot run, unless `skip_unavailable` (then such rows are left out,
-    with a note)."""
+    """The cells of `exp` (its preset and seeds unless given; only the rows of `methods`,
+    the rows labelled in `rows` and the tasks named in `tasks` if given). MethodUnavailable
+    or ValueError before any work when a row cannot run, unless `skip_unavailable` (then
+    such rows are left out, with a note)."""
     from pia.track import TRACKS_DIR_ENV, load_track
 
     preset = preset or exp.preset
@@ -225,8 +226,14 @@ def make_plan(
             f"--methods {unknown}: not in experiment {exp.name!r} (its methods: "
             f"{sorted({r.method for r in exp.rows})})"
         )
-    notes, rows = [], []
-    for row in (r for r in exp.rows if not methods or r.method in methods):
+    unknown = sorted(set(rows) - {r.label for r in exp.rows})
+    if unknown:
+        raise ValueError(f"--rows {unknown}: not in experiment {exp.name!r} (its rows: "
+                         f"{[r.label for r in exp.rows]})")  # fmt: skip
+    labels, notes, rows = set(rows), [], []
+    chosen = (r for r in exp.rows if (not methods or r.method in methods)
+              and (not labels or r.label in labels))  # fmt: skip
+    for row in chosen:
         try:
             if row.unavailable:
                 raise MethodUnavailable(
