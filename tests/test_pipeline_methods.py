@@ -258,9 +258,11 @@ def test_report_has_one_row_per_method_in_table_7_order(smoke_buffer, tmp_path):
     for method in ("sac", "iql"):  # run in the other order than the table's
         assert cli.main(["run", *base, "--method", method]) == 0
     assert cli.main(["report", "--run-dir", str(run_dir), "--no-plots"]) == 0
-    rows = (run_dir / "report" / "appendix_e.md").read_text().splitlines()[2:]
+    lines = (run_dir / "report" / "appendix_e.md").read_text().splitlines()
+    rows = [r for r in lines[2:] if r.startswith("|")]  # the table; notes follow it
     names = [r.split(" | ")[0].lstrip("| ").split(" (")[0] for r in rows]
     assert names == ["IQL", "SAC scratch", "random policy", "reference driver"], names
+    assert lines[len(rows) + 3].startswith("Note: the reference driver times no lap")
     blob = json.loads((run_dir / "report" / "methods.json").read_text())
     assert blob["IQL (smoke, redwood, optimal)"]["method"] == "iql"
     assert blob["SAC scratch (smoke, redwood, optimal)"]["episodes"] == 2
