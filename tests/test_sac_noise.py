@@ -8,15 +8,12 @@ once per session."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+from agent_step_helpers import assert_same_step
 
 from pia.golden import sac as gs
 from pia.sac import agent
 
 CFG = gs.golden_config()
-
-
-def _leaves(tree):
-    return [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
 
 
 def _batch(x):
@@ -53,10 +50,5 @@ def test_update_is_update_with_its_drawn_noise():
         a, ma = agent.update(a, CFG, batch)
         b, mb = agent.update_with_noise(b, CFG, batch, noise)
         assert np.array_equal(np.asarray(a.key), np.asarray(b.key))
-        for i, (u, v) in enumerate(zip(_leaves(a), _leaves(b), strict=True)):
-            assert u.dtype == v.dtype, f"step {step}, state leaf {i}"
-            worst = float(np.max(np.abs(u.astype(np.float64) - v), initial=0.0))
-            assert worst <= 1e-6, f"step {step}, state leaf {i}: |diff| {worst:.3g} > 1e-6"
-        for k in ma:
-            assert abs(float(ma[k]) - float(mb[k])) <= 1e-5, f"step {step}: {k}"
+        assert_same_step(a, b, ma, mb, step)
     assert int(b.update_step) == 2

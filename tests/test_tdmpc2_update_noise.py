@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from agent_step_helpers import assert_same_step
 
 from pia.golden import tdmpc2 as gt
 from pia.tdmpc2 import agent
@@ -19,10 +20,6 @@ OBS_DIM, ACT_DIM, B = gt.OBS_DIM, gt.ACT_DIM, CFG.batch_size
 
 def _copy(tree):
     return jax.tree_util.tree_map(jnp.copy, tree)
-
-
-def _leaves(tree):
-    return [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
 
 
 @pytest.fixture(scope="module")
@@ -41,12 +38,7 @@ def test_update_is_update_with_its_drawn_noise(batch):
         a, ma = agent.update(a, CFG, batch)
         b, mb = agent.update_with_noise(b, CFG, batch, noise)
         assert np.array_equal(np.asarray(a.key), np.asarray(b.key)) and int(a.step) == int(b.step)
-        for i, (x, y) in enumerate(zip(_leaves(a), _leaves(b), strict=True)):
-            assert x.dtype == y.dtype, f"step {step}, state leaf {i}"
-            worst = float(np.max(np.abs(x.astype(np.float64) - y), initial=0.0))
-            assert worst <= 1e-6, f"step {step}, state leaf {i}: |diff| {worst:.3g} > 1e-6"
-        for k in ma:
-            assert abs(float(ma[k]) - float(mb[k])) <= 1e-5, f"step {step}: {k}"
+        assert_same_step(a, b, ma, mb, step)
     assert int(b.step) == 2 and not np.array_equal(np.asarray(b.key), np.asarray(s0.key))
 
 

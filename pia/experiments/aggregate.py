@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pia.experiments.definitions import Task
 from pia.experiments.methods import METHODS
 from pia.experiments.orderings import markdown as ordering_markdown
 from pia.experiments.orderings import orderings
@@ -63,14 +64,15 @@ def _fmt(key: str, s: dict) -> str:
     return text + (f" ({s['n_finite']}/{s['n']})" if s["n_finite"] < s["n"] else "")
 
 
-def _driver_note(plan: Plan, task: str) -> str:
+def _driver_note(plan: Plan, task: Task) -> str:
     """pia.pipeline.report.no_lap_note where the reference driver, run on the same starts in
     a finished cell of `task` (its baselines.json), times no lap within the episode cap."""
     import json
 
+    from pia.env.metrics import episode_metrics
     from pia.pipeline.report import no_lap_note
 
-    for cell in (c for c in plan.cells if c.kind == "run" and c.task == task):
+    for cell in (c for c in plan.cells if c.kind == "run" and c.task == task.name):
         path = cell.run_dir / "baselines.json"
         if cell_state(cell) != DONE or not path.exists():
             continue
@@ -82,13 +84,8 @@ def _driver_note(plan: Plan, task: str) -> str:
             continue
         if driver is None:
             continue
-        laps = sum(len(e.get("lap_times_s") or ()) for e in driver)
-        return "" if laps else no_lap_note(_track_of_task(plan, task), steps)
+        return "" if episode_metrics(driver)["laps"] else no_lap_note(task.track, steps)
     return ""
-
-
-def _track_of_task(plan: Plan, task: str) -> str:
-    return next(t.track for t in plan.tasks if t.name == task)
 
 
 def _paper_model(plan: Plan, label: str) -> tuple[str, str]:
@@ -110,7 +107,7 @@ def aggregate(plan: Plan, out: Path | None = None, reps: int = 2000) -> dict:
     header = [c for c, _ in COLUMNS]
     for task in plan.tasks:
         lines += [f"## {task.name} (paper: {task.paper})", ""]
-        lines += [f"Note: {n}", ""] if (n := _driver_note(plan, task.name)) else []
+        lines += [f"Note: {n}", ""] if (n := _driver_note(plan, task)) else []
         lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         for row in plan.rows:
             per_seed = data[(row.label, task.name)]

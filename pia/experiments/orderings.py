@@ -32,11 +32,11 @@ import numpy as np
 
 from pia.experiments.definitions import Data, Row
 from pia.experiments.paper import paper_value
+from pia.pipeline.report import COLUMNS
 
-LOWER_IS_BETTER = {"best_lap_s": True, "best_reward": False, "episodes_to_first_success": True,
-                   "failures": True, "crashes": True, "low_speed": True,
-                   "miles_per_failure": False}  # fmt: skip
-"""The paper's seven columns (Appendix E) and their direction."""
+LOWER_IS_BETTER = {key: title.endswith("↓") for title, key in COLUMNS[1:]}
+"""The paper's seven columns (Appendix E) and their direction, from the arrows of the
+table headers (pia.pipeline.report.COLUMNS)."""
 
 ORDERED_METRICS = ("best_lap_s", "miles_per_failure", "failures", "episodes_to_first_success")
 """The metrics the paper's claim is about: speed (Table 1), safety (Table 2), failures and

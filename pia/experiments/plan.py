@@ -62,12 +62,12 @@ class Cell:
 
     @property
     def run_dir(self) -> Path:
-        return Path(self.argv[self.argv.index("--run-dir") + 1])
+        return Path(flag_value(self.argv, "--run-dir"))
 
     @property
     def method(self) -> str:
         """The pipeline method its command runs (`--method`, else 'pia')."""
-        return _method_of(self.argv)
+        return flag_value(self.argv, "--method", "pia")
 
     def episodes(self) -> list[dict]:
         """The stage C episode summaries of a run cell, in order, from where its method
@@ -126,25 +126,27 @@ def _section_flags(flags: tuple[str, ...], sections: tuple[str, ...]) -> list[st
 def _buffer_generator(preset: str, data_flags: list[str]) -> str:
     """`buffer.generator` of the dataset cells: the experiment's flag, else the preset's."""
     if "--buffer.generator" in data_flags:
-        return data_flags[data_flags.index("--buffer.generator") + 1]
+        return flag_value(data_flags, "--buffer.generator")
     from pia.commands.pipeline import builtin_presets
 
     presets = builtin_presets()
     return presets[preset].buffer.generator if preset in presets else "driver"
 
 
-def _episode_flags(task: Task, preset: str) -> list[str]:
-    """`--finetune.max_episode_steps` raising the preset's cap to `task.min_episode_s` (none
-    when the preset's is long enough; the experiment's and row's flags still win)."""
-    if not task.min_episode_s:
-        return []
+def _episode_flags(tasks: list[Task], preset: str) -> dict[str, list[str]]:
+    """Task name -> `--finetune.max_episode_steps` raising the preset's cap to the task's
+    `min_episode_s` (none when the preset's is long enough; the experiment's and row's flags
+    still win)."""
     from pia.commands.pipeline import builtin_presets
     from pia.dynamics.protocol import CONTROL_DT_S
 
-    steps = math.ceil(task.min_episode_s / CONTROL_DT_S - 1e-9)
     presets = builtin_presets()
     cap = presets[preset].finetune.max_episode_steps if preset in presets else 0
-    return ["--finetune.max_episode_steps", str(steps)] if steps > cap else []
+    out = {}
+    for task in tasks:
+        steps = math.ceil(task.min_episode_s / CONTROL_DT_S - 1e-9)
+        out[task.name] = ["--finetune.max_episode_steps", str(steps)] if steps > cap else []
+    return out
 
 
 def _dataset_seed(seed: int, source: str, track: str, dynamics: str) -> int:
@@ -287,6 +289,7 @@ def make_plan(
     runs = []
     owners: dict[tuple, str] = {}  # (method, stage B's argv, slots) -> whose stage B is used
     donors = finished_run_cells(root)
+    episode_flags = _episode_flags(tasks, preset)
     plan_ids: set[str] = set()
     for row in rows:
         for task in tasks:
@@ -304,7 +307,7 @@ def make_plan(
                         entries.append(rel if frac >= 1.0 else f"{rel}:{frac:g}")
                 argv = [*method_command(row.method), "--preset", preset,
                         "--finetune.track", task.track, "--finetune.surface", task.surface,
-                        *_episode_flags(task, preset),
+                        *episode_flags[task.name],
                         "--buffer.sim_tracks", "--buffer.ode_tracks", "--buffer.datasets",
                         *entries, *exp.flags, *row.flags]  # fmt: skip
                 same = [a.replace(f"/seed-{seed}/", "/") if a in entries else a for a in argv]
@@ -315,7 +318,8 @@ def make_plan(
                 after: tuple[str, ...] = ()
                 if row.method != "sac":  # stage B is the same for every task with these slots
                     data_tracks = frozenset(t for _, t, _, _ in specs)
-                    key = (_method_of(full), pretraining_argv(full), data_tracks | {task.track})
+                    method = flag_value(full, "--method", "pia")
+                    key = (method, pretraining_argv(full), data_tracks | {task.track})
                     if key not in owners:
                         owners[key] = _finished_donor(donors, key, data_tracks, cid) or cid
                     owner = owners[key]
@@ -358,11 +362,12 @@ def pretraining_argv(argv: list[str] | tuple[str, ...]) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _method_of(argv) -> str:
-    """The pipeline method a `cli.py run` command runs (`--method`, else 'pia'; PIA-MBRL-AC
-    is 'pia' without ODE data), as `Cell.method`."""
+def flag_value(argv, flag: str, default: str | None = None) -> str | None:
+    """The value after `flag` in a command; `default` where the flag is absent (the
+    pipeline method of a `cli.py run` command: `flag_value(argv, "--method", "pia")`,
+    PIA-MBRL-AC being 'pia' without ODE data)."""
     argv = list(argv)
-    return argv[argv.index("--method") + 1] if "--method" in argv else "pia"
+    return argv[argv.index(flag) + 1] if flag in argv else default
 
 
 def finished_run_cells(root: Path) -> dict[tuple, list[tuple[str, str]]]:
@@ -372,10 +377,12 @@ def finished_run_cells(root: Path) -> dict[tuple, list[tuple[str, str]]]:
     for path in sorted((root / "cells").glob("*/seed-*/cell.json")):
         try:
             argv = json.loads(path.read_text())["argv"]
-            track = argv[argv.index("--finetune.track") + 1]
+            track = flag_value(argv, "--finetune.track")
+            method = flag_value(argv, "--method", "pia")
         except (OSError, ValueError, KeyError, IndexError, TypeError):
             continue  # unreadable: its cell is redone, never a donor
-        method = _method_of(argv)
+        if track is None:
+            continue
         cid = str(path.parent.relative_to(root))
         out.setdefault((method, pretraining_argv(argv)), []).append((track, cid))
     return out
@@ -392,7 +399,7 @@ def _finished_donor(donors: dict, key: tuple, data_tracks: frozenset, cid: str) 
 
 
 def _track_of(cell: Cell) -> str:
-    return cell.argv[cell.argv.index("--finetune.track") + 1]
+    return flag_value(cell.argv, "--finetune.track")
 
 
 def plan_json(plan: Plan) -> dict:

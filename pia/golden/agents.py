@@ -36,6 +36,24 @@ PARAMS_TOLERANCE = tolerance(
 """Of a fresh `golden_state` against params.npz (every array)."""
 
 
+def transition_inputs(
+    seed: int, batch: int, obs_dim: int, act_dim: int, discount: float
+) -> dict[str, np.ndarray]:
+    """The inputs the transition agents' goldens share (iql, sac), drawn in this order from
+    `np.random.default_rng(seed)`: obs, action, N(0, 1) policy noise `eps`, and a batch of
+    rewards, next observations and discounts (`discount`, 0 where ~30 % terminate)."""
+    rng = np.random.default_rng(seed)
+    term = rng.random(batch) < 0.3
+    return {
+        "obs": rng.normal(size=(batch, obs_dim)).astype(np.float32),
+        "action": rng.uniform(-1, 1, (batch, act_dim)).astype(np.float32),
+        "eps": rng.normal(size=(batch, act_dim)).astype(np.float32),
+        "batch_reward": rng.normal(size=batch).astype(np.float32),
+        "batch_next_obs": rng.normal(size=(batch, obs_dim)).astype(np.float32),
+        "batch_discount": np.where(term, 0.0, discount).astype(np.float32),
+    }
+
+
 def flat(tree) -> np.ndarray:
     """Every leaf of a pytree, raveled and concatenated in pytree-leaf order (how the
     goldens store updated parameters)."""

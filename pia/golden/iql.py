@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pia.golden.agents import agent_files, flat, tol
+from pia.golden.agents import agent_files, flat, tol, transition_inputs
 from pia.iql.config import IQLConfig as CONFIG
 
 SEED, OBS_DIM, ACT_DIM, BATCH = 0, 5, 2, 6
@@ -49,16 +49,7 @@ def golden_state(cfg: CONFIG):
 
 
 def golden_inputs(cfg: CONFIG) -> dict[str, np.ndarray]:
-    rng = np.random.default_rng(SEED)
-    term = rng.random(BATCH) < 0.3
-    return {
-        "obs": rng.normal(size=(BATCH, OBS_DIM)).astype(np.float32),
-        "action": rng.uniform(-1, 1, (BATCH, ACT_DIM)).astype(np.float32),
-        "eps": rng.normal(size=(BATCH, ACT_DIM)).astype(np.float32),
-        "batch_reward": rng.normal(size=BATCH).astype(np.float32),
-        "batch_next_obs": rng.normal(size=(BATCH, OBS_DIM)).astype(np.float32),
-        "batch_discount": np.where(term, 0.0, cfg.gamma).astype(np.float32),
-    }
+    return transition_inputs(SEED, BATCH, OBS_DIM, ACT_DIM, cfg.gamma)
 
 
 def compute_outputs(state, cfg: CONFIG, x: dict) -> dict[str, np.ndarray]:

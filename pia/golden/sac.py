@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pia.golden.agents import agent_files, flat, tol
+from pia.golden.agents import agent_files, flat, tol, transition_inputs
 from pia.golden.compare import tolerance
 from pia.sac.config import SACConfig as CONFIG
 
@@ -73,16 +73,9 @@ def golden_state(cfg: CONFIG):
 def golden_inputs(cfg: CONFIG) -> dict[str, np.ndarray]:
     from pia.sac import agent
 
-    rng = np.random.default_rng(SEED)
-    term = rng.random(BATCH) < 0.3
     noise = agent.draw_update_noise(golden_state(cfg).key, BATCH, ACT_DIM)
     return {
-        "obs": rng.normal(size=(BATCH, OBS_DIM)).astype(np.float32),
-        "action": rng.uniform(-1, 1, (BATCH, ACT_DIM)).astype(np.float32),
-        "eps": rng.normal(size=(BATCH, ACT_DIM)).astype(np.float32),
-        "batch_reward": rng.normal(size=BATCH).astype(np.float32),
-        "batch_next_obs": rng.normal(size=(BATCH, OBS_DIM)).astype(np.float32),
-        "batch_discount": np.where(term, 0.0, cfg.gamma**cfg.n_step).astype(np.float32),
+        **transition_inputs(SEED, BATCH, OBS_DIM, ACT_DIM, cfg.gamma**cfg.n_step),
         **{
             f"update_noise_{k}": np.asarray(v)
             for k, v in zip(agent.UpdateNoise._fields, noise, strict=True)
