@@ -265,7 +265,7 @@ def test_tasks_get_an_episode_cap_that_lets_a_lap_be_timed(tmp_path):
     """The reference driver's lap from rest takes 101.6 s on redwood and 118.5 s on sequoia
     (target simulator): the default preset's 100 s is raised to MIN_EPISODE_S there, the oval
     keeps it, and a preset with longer episodes (paper: 600 s) is left alone."""
-    from pia.experiments.definitions import MIN_EPISODE_S
+    from pia.track import MIN_EPISODE_S
 
     def caps(preset):
         plan = make_plan(EXPERIMENTS["rq1"], tmp_path, preset=preset, methods=("pia",), seeds=1)

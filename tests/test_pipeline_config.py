@@ -127,3 +127,26 @@ def test_ode_signal_masks_the_other_group_of_the_ode_samples():
     assert set(rays) <= set(GEOMETRY_INDICES) and 0 in DYNAMICS_INDICES  # speed: dynamics
     with pytest.raises(ValueError, match="ode_signal"):
         flags.apply(RunConfig(), {"buffer.ode_signal": "rays"})
+
+
+def test_a_finetuning_cap_below_the_tracks_floor_is_warned_about_before_work():
+    """`cli.py run --finetune.track redwood` keeps the default preset's 100 s episodes, in
+    which the reference driver itself times no lap of redwood (101.6 s from rest): the run
+    says so, with the flag that fixes it, before any work; the oval, a long enough cap and a
+    track without a known floor say nothing."""
+    from dataclasses import replace
+
+    from pia.commands.pipeline import builtin_presets, episode_cap_warning
+
+    base = builtin_presets()["default"]
+
+    def warning(**kw):
+        return episode_cap_warning(replace(base, finetune=replace(base.finetune, **kw)))
+
+    assert base.finetune.track == "oval" and warning() == ""
+    text = warning(track="redwood")
+    assert "--finetune.max_episode_steps 2500 (100 s)" in text
+    assert "redwood's 150 s floor" in text and "--finetune.max_episode_steps 3750" in text
+    assert "4500" in warning(track="sequoia")
+    assert warning(track="redwood", max_episode_steps=3750) == ""
+    assert warning(track="alder", max_episode_steps=10) == ""

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import sys
 from pathlib import Path
 
 from pia.pipeline import flags
@@ -60,6 +62,25 @@ def _check_tracks(cfg: RunConfig) -> None:
             raise ValueError(f"{where} {name!r}: not a loadable track ({err})") from None
 
 
+def episode_cap_warning(cfg: RunConfig) -> str:
+    """A warning, before any work, when the finetuning episode cap is shorter than the
+    finetuning track's floor (pia.track.MIN_EPISODE_S: the reference driver itself times no
+    lap there within the cap, so no best lap could be measured); '' otherwise."""
+    from pia.dynamics.protocol import CONTROL_DT_S
+    from pia.track import MIN_EPISODE_S
+
+    f = cfg.finetune
+    floor = MIN_EPISODE_S.get(f.track, 0.0)
+    cap_s = f.max_episode_steps * CONTROL_DT_S
+    if cap_s >= floor:
+        return ""
+    steps = math.ceil(floor / CONTROL_DT_S - 1e-9)
+    return (f"warning: --finetune.max_episode_steps {f.max_episode_steps} ({cap_s:g} s) is "
+            f"shorter than {f.track}'s {floor:g} s floor: the reference driver times no lap "
+            f"from rest there within it, so no best lap can be measured; "
+            f"--finetune.max_episode_steps {steps} gives the floor")  # fmt: skip
+
+
 def _require(path: Path, what: str) -> None:
     if not path.exists():
         raise FileNotFoundError(f"{path} not found: {what}")
@@ -100,6 +121,8 @@ def cmd_finetune(args) -> int:
         _require(run.checkpoints / "pretrained.json",
                  f"run `cli.py pretrain --method {cfg.method} --run-dir {run.root}`")  # fmt: skip
     run.prepare(cfg)
+    if warning := episode_cap_warning(cfg):
+        print(warning, file=sys.stderr)
     _print(finetune_stage(run, cfg))
     return 0
 
@@ -113,6 +136,8 @@ def cmd_run(args) -> int:
     run.prepare(cfg)
     print(f"{LABELS[cfg.method]} run '{cfg.name}' in {run.root} (rerun the same command to "
           "resume)")  # fmt: skip
+    if warning := episode_cap_warning(cfg):
+        print(warning, file=sys.stderr)
     if needs_buffer(cfg.method):  # SAC scratch uses no offline data
         build_buffer(run, cfg)
     pretrain_stage(run, cfg, args.reuse_pretrained)

@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from pia.experiments.methods import METHODS
+from pia.track import MIN_EPISODE_S
 
 
 @dataclass(frozen=True)
@@ -69,7 +70,7 @@ class Task:
     min_episode_s: float = 0.0
     """Shortest finetuning episode that lets a lap be timed here: a preset with a shorter
     cap gets `--finetune.max_episode_steps` raised to it (0: the preset's cap). See
-    MIN_EPISODE_S."""
+    pia.track.MIN_EPISODE_S."""
 
     @property
     def name(self) -> str:
@@ -97,15 +98,6 @@ def _row(method: str, table: str = "Table 7", **kw) -> Row:
     m = METHODS[method]
     data = {"sim+ode": Data(), "sim": Data(ode=""), "none": Data(sim="", ode="")}[m.data]
     return Row(m.label, method, kw.pop("data", data), paper=(table, kw.pop("model", m.label)), **kw)
-
-
-MIN_EPISODE_S = {"redwood": 150.0, "sequoia": 180.0}
-"""Finetuning episode floor per built-in track, s: ~1.45x the reference driver's lap from
-rest in the target simulator (`cli.py drive --track T --dynamics target --laps 1`, 2026-12-15:
-oval 69.35 s, redwood 101.62 s, sequoia 118.48 s; sequoia's dusty surface ~7 % slower), as
-the `default` preset's 100 s is 1.44x the oval's. With 100 s the driver itself times no lap
-of redwood (3,950 of 4,075 m) or sequoia (4,417 of 5,478 m): every method's best lap there
-would be 'Fail' by construction (reference/experiments.md, Results)."""
 
 
 def _builtin(track: str, surface: str = "optimal", paper: str = "") -> Task:

@@ -12,6 +12,7 @@ import numpy as np
 from pia.track.catalog import (
     BUILTIN_LAYOUTS,
     BUILTIN_SPLITS,
+    MIN_EPISODE_S,
     OVAL_NAME,
     PAPER_CODES,
     SPLITS,
@@ -24,6 +25,7 @@ from pia.track.validate import TrackGeometryError
 
 __all__ = [
     "BUILTIN_SPLITS",
+    "MIN_EPISODE_S",
     "PAPER_CODES",
     "SPLITS",
     "Projection",

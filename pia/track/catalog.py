@@ -105,6 +105,16 @@ BUILTIN_SPLITS: dict[str, tuple[str, ...]] = {
 """Built-in splits with the paper's nesting (12 train, 3 more train, 3 test incl. an oval)."""
 
 
+MIN_EPISODE_S: dict[str, float] = {"redwood": 150.0, "sequoia": 180.0}
+"""Shortest finetuning episode, s, in which a lap from rest can be timed on a built-in test
+track: ~1.45x the reference driver's lap from rest in the target simulator (`cli.py drive
+--track T --dynamics target --laps 1`, 2026-12-15: oval 69.35 s, redwood 101.62 s, sequoia
+118.48 s; sequoia's dusty surface ~7 % slower), as the `default` preset's 100 s is 1.44x the
+oval's. With 100 s the driver itself times no lap of redwood (3,950 of 4,075 m) or sequoia
+(4,417 of 5,478 m), so every method's best lap there would be 'Fail' by construction
+(reference/experiments.md, Results). Tracks not listed: no floor known."""
+
+
 def builtin_track_names() -> list[str]:
     """All built-in track names: training order first, then the test tracks."""
     return list(_BUILTIN_TRAIN) + list(BUILTIN_SPLITS["Test"])
