@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -81,6 +82,18 @@ def episode_cap_warning(cfg: RunConfig) -> str:
             f"--finetune.max_episode_steps {steps} gives the floor")  # fmt: skip
 
 
+def dataset_jobs(flag: int) -> int:
+    """`--jobs`: datasets generated at once; 0 = one per CPU this process may use."""
+    if flag < 0:
+        raise ValueError(f"--jobs {flag}: give 0 (one per CPU) or a positive number")
+    if flag:
+        return flag
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except AttributeError:  # not on Linux
+        return max(os.cpu_count() or 1, 1)
+
+
 def _require(path: Path, what: str) -> None:
     if not path.exists():
         raise FileNotFoundError(f"{path} not found: {what}")
@@ -93,9 +106,10 @@ def _print(obj) -> None:
 def cmd_build_buffer(args) -> int:
     from pia.pipeline.buffer import build_buffer
 
+    jobs = dataset_jobs(args.jobs)
     run, cfg = resolve(args)
     run.prepare(cfg)
-    _print({"datasets": build_buffer(run, cfg)})
+    _print({"datasets": build_buffer(run, cfg, jobs=jobs)})
     return 0
 
 
@@ -132,6 +146,7 @@ def cmd_run(args) -> int:
     from pia.pipeline.methods import LABELS, finetune_stage, needs_buffer, pretrain_stage
     from pia.pipeline.report import report
 
+    jobs = dataset_jobs(args.jobs)
     run, cfg = resolve(args)
     run.prepare(cfg)
     print(f"{LABELS[cfg.method]} run '{cfg.name}' in {run.root} (rerun the same command to "
@@ -139,7 +154,7 @@ def cmd_run(args) -> int:
     if warning := episode_cap_warning(cfg):
         print(warning, file=sys.stderr)
     if needs_buffer(cfg.method):  # SAC scratch uses no offline data
-        build_buffer(run, cfg)
+        build_buffer(run, cfg, jobs=jobs)
     pretrain_stage(run, cfg, args.reuse_pretrained)
     finetune_stage(run, cfg)
     result = report(run)
@@ -207,6 +222,12 @@ def register(subparsers) -> None:
                 "--reuse-pretrained", default=None, metavar="RUN_DIR",
                 help="take RUN_DIR's finished stage B instead of pretraining when its "
                 "pretraining inputs equal this run's (a cache; otherwise pretrain, with a note)",
+            )  # fmt: skip
+        if name in ("build-buffer", "run"):
+            p.add_argument(
+                "--jobs", type=int, default=0, metavar="N",
+                help="datasets generated at once, one process each (default 0: one per CPU; "
+                "the datasets are the same for any N)",
             )  # fmt: skip
         if name == "eval":
             p.add_argument("--checkpoint", default=None, help="checkpoint path (default: latest)")

@@ -94,6 +94,15 @@ class _Tee(io.TextIOBase):
         return self.stream.isatty()
 
 
+def _in_process_argv(argv: tuple[str, ...]) -> list[str]:
+    """The cell's command as this process runs it: dataset generation stays in this process
+    (`--jobs 1`), since a runner is one cell per CPU (start one runner per core, or Ray
+    workers); a dataset cell's second dataset (the driver's beside SAC's) is a minute's
+    work. Not part of the cell's identity: the datasets are the same for any --jobs."""
+    out = list(argv)
+    return [*out, "--jobs", "1"] if out[0] in ("build-buffer", "run") else out
+
+
 def execute_cell(cell: Cell, attempt: int = 1) -> dict:
     """Run one cell's `cli.py` command in this process (resuming its run directory) and
     record the outcome. Returns cell.json's content; CellFailed on any failure (recorded in
@@ -108,7 +117,7 @@ def execute_cell(cell: Cell, attempt: int = 1) -> dict:
     tee = sys.stderr = _Tee(stderr)
     try:
         try:
-            code = main(list(cell.argv))
+            code = main(_in_process_argv(cell.argv))
             error = None if code == 0 else f"`cli.py {cell.argv[0]}` exited {code}"
         except Exception as err:  # every failure of a cell is recorded
             error = f"{type(err).__name__}: {err}\n{traceback.format_exc(limit=6)}"

@@ -340,11 +340,85 @@ def _generate_sac(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -> d
         env.close()
 
 
-def build_buffer(run: RunDir, cfg: RunConfig) -> list[dict]:
+def generate_datasets(
+    work: list[tuple[Path, DatasetSpec, int]], cfg: RunConfig, jobs: int = 1, on_done=None
+) -> list[dict]:
+    """Generate (or finish) each (path, spec, seed) of `work`; their stats in that order.
+
+    jobs = 1 generates them one after another in this process. jobs > 1 runs up to `jobs`
+    of them at once, each in a fresh process (spawn: JAX does not survive a fork); a
+    dataset's content depends only on its spec and seed, so the result is the same
+    dataset, byte for byte (tests/test_pipeline_parallel.py). The workers' progress bars
+    print lines (no redraw), prefixed with their dataset. There a dataset that fails does not
+    stop the others (what every dataset committed is kept either way); the first failure is
+    raised, naming its dataset, once all have ended. `on_done(path, stats)` runs as each one
+    finishes."""
+    if jobs < 1:
+        raise ValueError(f"jobs {jobs}: give 1 or more")
+    stats: list[dict | None] = [None] * len(work)
+    with Progress(len(work), "build-buffer", enabled=bool(work)) as bar:
+        if jobs == 1 or len(work) <= 1:
+            for i, (path, spec, seed) in enumerate(work):
+                stats[i] = generate_dataset(path, spec, cfg, seed=seed)
+                if on_done:
+                    on_done(path, stats[i])
+                bar.update(1, dataset=path.name)
+            return stats
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        errors = []
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(min(jobs, len(work)), mp_context=ctx,
+                                 initializer=_worker_init) as pool:  # fmt: skip
+            futures = {pool.submit(generate_dataset, path, spec, cfg, seed): i
+                       for i, (path, spec, seed) in enumerate(work)}  # fmt: skip
+            for fut in as_completed(futures):
+                i = futures[fut]
+                path = work[i][0]
+                try:
+                    stats[i] = fut.result()
+                except Exception as err:  # noqa: BLE001 (re-raised below, after the others)
+                    errors.append((i, err))
+                    continue
+                if on_done:
+                    on_done(path, stats[i])
+                bar.update(1, dataset=path.name)
+        if errors:
+            i, err = min(errors, key=lambda e: e[0])
+            others = f" ({len(errors) - 1} more failed)" if len(errors) > 1 else ""
+            raise RuntimeError(f"dataset {work[i][0]}: generation failed: {err}{others}") from err
+    return stats
+
+
+class _LineStream:
+    """stderr of a worker process: the same file, reported as no terminal, so that
+    pia.progress prints lines instead of redrawing over the other workers' bars."""
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+
+    def isatty(self) -> bool:
+        return False
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def _worker_init() -> None:
+    import sys
+
+    sys.stderr = _LineStream(sys.stderr)
+
+
+def build_buffer(run: RunDir, cfg: RunConfig, jobs: int = 1) -> list[dict]:
     """Check the datasets of `buffer.datasets`, generate every dataset of `cfg.buffer` that
     is not complete yet, then write RUN/buffer.json listing B_offline (path, source, track,
     fraction, and what was committed: episodes, transitions, fingerprint; generated paths
     relative to the run root, `buffer.datasets` ones absolute with "external": true).
+
+    `jobs` > 1 generates up to that many datasets at once, each in its own process
+    (`generate_datasets`); every dataset has its own seed, so the datasets are the same.
 
     Once buffer.json exists the stage is done: a rerun checks that every dataset still
     holds what it records (`verify_buffer`) and returns its entries, never rewriting it."""
@@ -357,23 +431,24 @@ def build_buffer(run: RunDir, cfg: RunConfig) -> list[dict]:
             "buffer: no datasets configured (set buffer.sim_tracks, buffer.ode_tracks or "
             "buffer.datasets)"
         )
-    entries = []
-    with Progress(len(specs), "build-buffer", enabled=bool(specs)) as bar:
-        for i, spec in enumerate(specs):
-            path = run.datasets / spec.name
-            stats = generate_dataset(path, spec, cfg, seed=cfg.seed * 1000 + 100 * i)
-            run.log({"stage": "build-buffer", "dataset": path.name, **_numeric(stats)})
-            entries.append(
-                {
-                    "path": str(path.relative_to(run.root)),
-                    "source": spec.source,
-                    "track": spec.track,
-                    "dynamics": spec.dynamics,
-                    "fraction": spec.fraction,
-                    **dataset_record(path),
-                }
-            )
-            bar.update(1, dataset=path.name)
+    work = [(run.datasets / spec.name, spec, cfg.seed * 1000 + 100 * i)
+                 for i, spec in enumerate(specs)]  # fmt: skip
+
+    def log(path: Path, stats: dict) -> None:
+        run.log({"stage": "build-buffer", "dataset": path.name, **_numeric(stats)})
+
+    generate_datasets(work, cfg, jobs, on_done=log)
+    entries = [
+        {
+            "path": str(path.relative_to(run.root)),
+            "source": spec.source,
+            "track": spec.track,
+            "dynamics": spec.dynamics,
+            "fraction": spec.fraction,
+            **dataset_record(path),
+        }
+        for path, spec, _ in work
+    ]
     for ext, ds in externals:
         stats = {"external": True, "episodes": ds.num_episodes, "transitions": ds.num_transitions}
         run.log({"stage": "build-buffer", "dataset": str(ext.path), **_numeric(stats)})
