@@ -32,10 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pia.dynamics import target_scenarios as sc
 from pia.dynamics.ode import OdeDynamics
 from pia.dynamics.protocol import CONTROL_DT_S
 from pia.dynamics.target import TargetDynamics
+from pia.dynamics.target import scenarios as sc
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "reference" / "sim_gap.md"
@@ -222,7 +222,7 @@ def document(ol: list[dict], hd: list[dict], cl: dict, elapsed_s: float) -> str:
         "",
         "## 1. Open loop: same commands, same start",
         "",
-        f"Seeded ({SEED}) smooth random command sequences (target_scenarios."
+        f"Seeded ({SEED}) smooth random command sequences (pia.dynamics.target.scenarios."
         "smooth_random_controls; 'gentle' = steering / 3, brake / 2) from speeds uniform in "
         "10-60 m/s, heading 0 at the origin; each model shifts with pia.dynamics.gearbox.shift "
         "on its own rpm. Divergence = distance between the two cars' positions and "

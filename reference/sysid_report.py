@@ -30,10 +30,10 @@ import sim_gap  # noqa: E402  (reference/ is this script's folder)
 
 from pia.commands import main as cli  # noqa: E402
 from pia.commands.sysid import load  # noqa: E402
-from pia.dynamics import target_scenarios as sc  # noqa: E402
 from pia.dynamics.ode import OdeDynamics  # noqa: E402
 from pia.dynamics.protocol import CONTROL_DT_S  # noqa: E402
 from pia.dynamics.target import TargetDynamics  # noqa: E402
+from pia.dynamics.target import scenarios as sc  # noqa: E402
 from pia.params import F3  # noqa: E402
 from pia.sysid import report  # noqa: E402
 from pia.sysid import telemetry as tm  # noqa: E402

@@ -74,7 +74,7 @@ def test_start_gear_is_one_rule_for_env_target_and_scenarios():
     golden scenarios all start cars by this one function (they had three copies, one with
     <= instead of <)."""
     from pia.dynamics.target import IDX, TargetDynamics
-    from pia.dynamics.target_scenarios import start_gear as scenario_gear
+    from pia.dynamics.target.scenarios import start_gear as scenario_gear
 
     ratios = np.asarray(F3.gear_ratios) * F3.final_drive
     at_6500 = 6500.0 / ratios[0] * F3.wheel_radius_m / (60.0 / (2.0 * np.pi))  # m/s

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from pia.commands import main
-from pia.dynamics import target_scenarios as sc
 from pia.dynamics.ode import OdeDynamics
+from pia.dynamics.target import scenarios as sc
 from pia.params import F3, Pacejka
 from pia.sysid import fit as F
 from pia.sysid import params_file as pf

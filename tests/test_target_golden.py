@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from pia import golden
-from pia.dynamics import target_scenarios as sc
 from pia.dynamics.ode import OdeDynamics
 from pia.dynamics.target import TargetDynamics
-from pia.dynamics.target_model import IDX
+from pia.dynamics.target import scenarios as sc
+from pia.dynamics.target.model import IDX
 from pia.golden import target as gt
 
 

@@ -12,11 +12,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pia.dynamics import target_scenarios as sc
 from pia.dynamics.protocol import CONTROL_DT_S
 from pia.dynamics.target import TargetDynamics
-from pia.dynamics.target_model import IDX, constants, steer_angles
-from pia.dynamics.target_params import TARGET
+from pia.dynamics.target import scenarios as sc
+from pia.dynamics.target.model import IDX, constants, steer_angles
+from pia.dynamics.target.params import TARGET
 from pia.params import F3
 
 KMH = 1 / 3.6

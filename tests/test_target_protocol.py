@@ -9,7 +9,7 @@ import pytest
 from pia.dynamics.ode import OdeDynamics
 from pia.dynamics.registry import make_dynamics
 from pia.dynamics.target import TargetDynamics
-from pia.dynamics.target_model import IDX, STATE_DIM, STATE_FIELDS
+from pia.dynamics.target.model import IDX, STATE_DIM, STATE_FIELDS
 
 
 def random_controls(rng: np.random.Generator, n: int) -> np.ndarray:

@@ -9,7 +9,7 @@ from pia.dynamics.protocol import Dynamics
 _MODELS: dict[str, str] = {
     "ode": "pia.dynamics.ode:OdeDynamics",
     "ode_simplified": "pia.dynamics.ode_simplified:SimplifiedOdeDynamics",
-    "target": "pia.dynamics.target:TargetDynamics",
+    "target": "pia.dynamics.target.simulator:TargetDynamics",
 }
 
 

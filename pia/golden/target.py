@@ -3,7 +3,7 @@
     golden/target/fleet.npz   states (T+1, N, 39), controls (T, N, 4), grip (N,)
 
 One batched closed-loop run drives one car per scenario of `SCENARIOS` for 20 s through
-pia.dynamics.target_scenarios (automatic gearbox = pia.dynamics.gearbox.shift). The inputs
+pia.dynamics.target.scenarios (automatic gearbox = pia.dynamics.gearbox.shift). The inputs
 of a check are the controls (gear included), the grip and states[0]; the test replays the
 controls open loop and compares every state field at every step.
 """
@@ -47,7 +47,7 @@ RTOL = 1e-9
 
 def tolerances() -> dict[str, dict]:
     """x, y to 1e-6 m; every other field to 1e-7 in its unit; RTOL relative."""
-    from pia.dynamics.target_model import STATE_FIELDS
+    from pia.dynamics.target.model import STATE_FIELDS
 
     pos = [STATE_FIELDS.index("x_m"), STATE_FIELDS.index("y_m")]
     rest = [i for i in range(len(STATE_FIELDS)) if i not in pos]
@@ -62,7 +62,7 @@ def tolerances() -> dict[str, dict]:
 
 def commands() -> np.ndarray:
     """(STEPS, N, 3) [steer rad, throttle, brake] per car; seeded where random."""
-    from pia.dynamics import target_scenarios as sc
+    from pia.dynamics.target import scenarios as sc
 
     t = np.arange(STEPS) * 0.04
     cmd = np.zeros((STEPS, len(SCENARIOS), 3))
@@ -85,7 +85,7 @@ def dynamics():
 def generate() -> dict[str, np.ndarray]:
     """The closed-loop run: cornering cars hold their speed (cruise), the rest replay
     `commands()`."""
-    from pia.dynamics import target_scenarios as sc
+    from pia.dynamics.target import scenarios as sc
 
     speed = np.array([s[2] for s in SCENARIOS])
     grip = np.array([s[3] for s in SCENARIOS])
@@ -105,14 +105,14 @@ def generate() -> dict[str, np.ndarray]:
 
 def replay(golden: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The stored controls replayed open loop from states[0]: {'states': (T+1, N, D)}."""
-    from pia.dynamics import target_scenarios as sc
+    from pia.dynamics.target import scenarios as sc
 
     states = sc.replay(dynamics(), golden["states"][0], golden["controls"], golden["grip"])
     return {"states": states}
 
 
 def build() -> list[GoldenFile]:
-    from pia.dynamics.target_model import STATE_FIELDS
+    from pia.dynamics.target.model import STATE_FIELDS
 
     dyn = dynamics()
     return [
@@ -120,7 +120,7 @@ def build() -> list[GoldenFile]:
             path="target/fleet",
             description=(
                 "one car per scenario (case.cars), 20 s closed loop at 25 Hz through "
-                "pia.dynamics.target_scenarios with the automatic gearbox, on "
+                "pia.dynamics.target.scenarios with the automatic gearbox, on "
                 "TargetDynamics(backend='numpy'); replay the controls from states[0] and "
                 "compare every state field"
             ),

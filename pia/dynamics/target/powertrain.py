@@ -1,6 +1,6 @@
 """Engine, gearbox, differential and wheel-spin update of the target simulator.
 
-Array-namespace generic (`xp` = numpy or jax.numpy), like target_tire.py. Wheel order is
+Array-namespace generic (`xp` = numpy or jax.numpy), like tire.py. Wheel order is
 fl, fr, rl, rr throughout; torques are about the wheel axle, positive driving forward.
 """
 

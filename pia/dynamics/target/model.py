@@ -5,7 +5,7 @@ normal loads with lagged load transfer, wheel-spin dynamics, RWD through a clutc
 combined-slip load-sensitive Magic Formula tyres with relaxation length, Table 5 engine with
 engine braking and limiter, sequential gearbox with torque interruption, aero, rolling
 resistance, rate-limited Ackermann steering. Written once over an array namespace `xp`
-(numpy: the reference; jax.numpy: the jitted fast path, target.py), batched over N cars.
+(numpy: the reference; jax.numpy: the jitted fast path, simulator.py), batched over N cars.
 """
 
 from __future__ import annotations
@@ -17,15 +17,15 @@ from typing import NamedTuple
 import numpy as np
 
 from pia.dynamics.protocol import CONTROL_DT_S, RPM_PER_RADPS
-from pia.dynamics.target_params import TargetParams
-from pia.dynamics.target_powertrain import (
+from pia.dynamics.target.params import TargetParams
+from pia.dynamics.target.powertrain import (
     Drivetrain,
     engine_torque,
     gearbox_update,
     overall_ratio,
     wheel_update,
 )
-from pia.dynamics.target_tire import tire_forces
+from pia.dynamics.target.tire import tire_forces
 from pia.params import CarParams
 
 WHEELS = ("fl", "fr", "rl", "rr")
@@ -78,7 +78,7 @@ class CarState(NamedTuple):
 
 
 class Command(NamedTuple):
-    """A control held over one period, each (N,), already range-checked (target.py)."""
+    """A control held over one period, each (N,), already range-checked (simulator.py)."""
 
     steer_wheel_rad: object
     throttle: object

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from pia.dynamics.target_params import TargetParams
+from pia.dynamics.target.params import TargetParams
 
 
 class TireForces(NamedTuple):
@@ -22,7 +22,7 @@ class TireForces(NamedTuple):
     """Lateral force (leftward positive)."""
     slope_n: object
     """Upper bound of dFx/dkappa (the linear slip stiffness, combined-slip weighted): makes
-    the wheel-speed update semi-implicit (target_model.py)."""
+    the wheel-speed update semi-implicit (model.py)."""
     align_nm: object
     """Aligning moment t(alpha) F_y, N m, sign of F_y: the steering force-feedback source."""
 

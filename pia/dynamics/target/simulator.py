@@ -1,7 +1,7 @@
 """The target simulator behind the Dynamics protocol (registry name "target").
 
 It stands in for Assetto Corsa (issue 5): a four-wheel model that differs from the Appendix C
-ODE the way a racing simulator does (target_model.py has the equations, reference/target.md
+ODE the way a racing simulator does (model.py has the equations, reference/target.md
 maps them to their sources). Two backends run the same equations:
 
 - "numpy": the float64 reference (golden files, tests);
@@ -23,7 +23,7 @@ import numpy as np
 
 from pia.dynamics.gearbox import start_gear
 from pia.dynamics.protocol import CONTROL_FIELDS, GRIP_RANGE, Telemetry
-from pia.dynamics.target_model import (
+from pia.dynamics.target.model import (
     IDX,
     OBS_FIELDS,
     OBS_START,
@@ -37,7 +37,7 @@ from pia.dynamics.target_model import (
     step_state,
     unpack,
 )
-from pia.dynamics.target_params import TARGET, TargetParams
+from pia.dynamics.target.params import TARGET, TargetParams
 from pia.params import F3, CarParams
 
 BACKENDS = ("numpy", "jax")
@@ -70,7 +70,7 @@ class TargetDynamics:
         noise_std: sensor-noise multiplier, >= 0 (0: exact telemetry).
         latency: observation latency in control steps, 0 or 1.
         seed: seed of the sensor-noise generator.
-        target_params: the extra parameters; None means target_params.TARGET.
+        target_params: the extra parameters; None means params.TARGET.
         backend: "jax" (jitted, the default: fast) or "numpy" (the reference, goldens); the
             two agree to ~1e-11 (tests/test_target_protocol.py).
     """
