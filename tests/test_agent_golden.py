@@ -49,10 +49,10 @@ def test_a_perturbed_parameter_is_named():
     meta, stored = golden.load("iql/params")
     key = "actor/mlp/0/w"
     moved = dict(stored, **{key: stored[key].copy()})
-    moved[key].flat[3] += 1e-6
+    moved[key].flat[3] += 1e-4
     report = golden.compare_file(meta, stored, moved)
     assert report.startswith(f"golden/iql/params.npz: {key}: 1 of {stored[key].size} values")
-    assert "(|diff| <= 1e-07 + 0 |golden| weight)" in report, report
+    assert "(|diff| <= 2e-05 + 0 |golden| weight)" in report, report
     index = tuple(int(i) for i in np.unravel_index(3, stored[key].shape))
     assert f"first at index {index}" in report, report
 

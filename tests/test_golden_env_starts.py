@@ -13,6 +13,16 @@ from pia.golden import env as ge
 
 RANDOM = [c for c in ge.CASES if c.start == "random"]
 EXACT = {k: golden.tolerance(0, 0, "-", "stored draws") for k in ge.START_ARRAYS}
+# the draws (rows, cars, uniforms) are exact; the float64 geometry placed from them (s, xy,
+# heading, speed) may differ in the last bits between CPUs: numpy's SIMD arctan2 gave a
+# heading 4.4e-16 rad apart on AMD EPYC and on Intel Xeon (the writer), 2026-12-22
+EXACT.update(
+    {
+        k: golden.tolerance(1e-9, 0, "m, rad, m/s", "float64 geometry of the draws")
+        for k in ("start_raceline_s_m", "start_xy_m", "start_yaw_rad", "start_speed_mps")
+    }
+)
+# fmt: skip
 PROBE = next(c for c in RANDOM if c.name == "redwood_ode_random")
 
 

@@ -70,6 +70,33 @@ def test_regen_leaves_identical_files_alone_and_refuses_changed_arrays(tmp_path)
     assert golden.identical(golden.load("demo/one", tmp_path)[1]["y"], _file(2.0).arrays["y"])
 
 
+def test_keep_arrays_rewrites_only_the_sidecar_of_arrays_within_the_new_tolerance(tmp_path):
+    """On another CPU the regenerated arrays differ in the last bits: with a new tolerance
+    that covers them, --keep-arrays writes the sidecar and keeps the committed arrays and
+    their writer's provenance; beyond it, or with the old tolerance, it refuses."""
+    regen_file(_file(), "demo", tmp_path)
+    npz, sidecar = tmp_path / "demo/one.npz", tmp_path / "demo/one.json"
+    arrays_before, meta_before = npz.read_bytes(), json.loads(sidecar.read_text())
+    nudged = _file(scale=1.0 + 1e-12)  # within 1e-9: unchanged, nothing to write
+    assert regen_file(nudged, "demo", tmp_path, keep_arrays=True)[0] == "unchanged"
+    assert json.loads(sidecar.read_text()) == meta_before
+    moved = _file(scale=1.0 + 1e-6)  # beyond 1e-9
+    assert regen_file(moved, "demo", tmp_path, keep_arrays=True)[0] == "refused"
+    wider = {"y": golden.tolerance(1e-4, 0.0, "m", "measured on two CPUs")}
+    moved = golden.GoldenFile(**{**moved.__dict__, "tolerances": wider})
+    assert regen_file(moved, "demo", tmp_path, keep_arrays=True, dry_run=True)[0] == "sidecar"
+    assert json.loads(sidecar.read_text()) == meta_before
+    status, detail = regen_file(moved, "demo", tmp_path, keep_arrays=True)
+    assert status == "sidecar" and "committed arrays and provenance kept" in detail, detail
+    assert npz.read_bytes() == arrays_before
+    meta = json.loads(sidecar.read_text())
+    assert meta["tolerances"]["y"]["atol"] == 1e-4
+    assert {k: meta[k] for k in ("git_commit", "created", "versions")} == {
+        k: meta_before[k] for k in ("git_commit", "created", "versions")
+    }
+    golden.validate(meta, golden.load("demo/one", tmp_path)[1])
+
+
 def test_regen_reports_refusals_and_stale_files(tmp_path):
     golden.write(_file(), "demo", tmp_path)
     golden.write(golden.GoldenFile(**{**_file().__dict__, "path": "demo/old"}), "demo", tmp_path)
@@ -136,3 +163,9 @@ def test_a_foreign_implementation_is_checked_file_by_file(tmp_path, capsys):
     shutil.rmtree(tmp_path / "track")
     assert cli.main(["golden", "track", "--actual", str(tmp_path)]) == 1
     assert "no file of golden/track/ has a twin" in capsys.readouterr().out
+
+
+def test_keep_arrays_and_accept_changes_are_refused_together(capsys):
+    assert cli.main(["golden", "sac", "--regen", "--accept-changes", "--keep-arrays"]) != 0
+    assert "give one" in capsys.readouterr().err
+    assert cli.main(["golden", "--keep-arrays"]) != 0  # without --regen

@@ -6,6 +6,10 @@ python cli.py golden ode --regen              write; refuses files whose arrays 
 python cli.py golden ode --regen --accept-changes   ... and overwrites them (deliberate:
                                               the commit says why the old numbers were
                                               wrong or what changed)
+python cli.py golden iql --regen --keep-arrays   only the sidecars (a tolerance changed),
+                                              where every array is within them; the
+                                              committed arrays stay (another CPU's floats
+                                              differ from the writer's in the last bits)
 python cli.py golden track --actual DIR       compare a foreign implementation's outputs
                                               (DIR/track/oval_queries.npz, ...) with the
                                               golden files (reference/porting.md)
@@ -26,15 +30,18 @@ def _run(args) -> int:
         raise ValueError(f"unknown golden set(s) {unknown}; available: {list(golden.SETS)}")
     chosen = [n for n in golden.SETS if n in chosen]  # the port's order: track before env
     say = functools.partial(print, flush=True)
+    if args.regen and args.accept_changes and args.keep_arrays:
+        raise ValueError("--accept-changes overwrites arrays, --keep-arrays keeps them: give one")
     if args.regen:
         return golden.regen(
             [(n, functools.partial(golden.build, n)) for n in chosen],
             accept_changes=args.accept_changes,
             dry_run=args.dry_run,
             out=say,
+            keep_arrays=args.keep_arrays,
         )
-    if args.accept_changes or args.dry_run:
-        raise ValueError("--accept-changes and --dry-run go with --regen")
+    if args.accept_changes or args.dry_run or args.keep_arrays:
+        raise ValueError("--accept-changes, --keep-arrays and --dry-run go with --regen")
     if args.actual is not None:
         return int(any([golden.check_actual(n, Path(args.actual), out=say) for n in chosen]))
     for name in chosen:
@@ -52,6 +59,12 @@ def register(subparsers) -> None:
     )
     p.add_argument("names", nargs="*", help="golden sets (default: all, in the port's order)")
     p.add_argument("--regen", action="store_true", help="regenerate golden/ from the code")
+    p.add_argument(
+        "--keep-arrays",
+        action="store_true",
+        help="with --regen: where arrays differ only within the (new) tolerances, rewrite "
+        "the sidecar and keep the committed arrays",
+    )
     p.add_argument(
         "--accept-changes",
         action="store_true",

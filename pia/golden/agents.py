@@ -27,11 +27,13 @@ from pia.golden.compare import tolerance
 from pia.golden.files import GOLDEN_DIR, GoldenFile, read_arrays
 
 PARAMS_TOLERANCE = tolerance(
-    1e-7,
+    2e-5,
     0.0,
     "weight",
-    "float32 initialisation from the same PRNG key: identical on one JAX version; 1e-7 "
-    "allows last-bit changes of the samplers between XLA builds",
+    "float32 initialisation from the same PRNG key: the random bits are the same everywhere, "
+    "their transformation is not: FOWM's and IQL's orthogonal initialisation (a QR "
+    "factorisation) gave weights up to 2.2e-6 apart on two x86 CPUs (Intel Xeon, where the "
+    "files were written, and AMD EPYC, 2026-12-22); ~10x that",
 )
 """Of a fresh `golden_state` against params.npz (every array)."""
 

@@ -219,10 +219,16 @@ def regen_file(
     golden_dir: Path = GOLDEN_DIR,
     accept_changes: bool = False,
     dry_run: bool = False,
+    keep_arrays: bool = False,
 ) -> tuple[str, str]:
     """Regenerate one file (see the module docstring): (status, detail) with status
     'unchanged', 'sidecar' (only the sidecar differs), 'new', 'changed' (written, with
-    accept_changes) or 'refused' (arrays differ; nothing written)."""
+    accept_changes) or 'refused' (arrays differ; nothing written).
+
+    keep_arrays: where the arrays differ but every one is within the generator's (new)
+    tolerances, write only the sidecar and keep the committed arrays and their provenance
+    (status 'sidecar'): how a tolerance or description changes on a machine whose floats
+    differ from the writer's in the last bits (another CPU); beyond tolerance it refuses."""
     path = golden_dir / gf.path
     new = {k: np.asarray(v) for k, v in gf.arrays.items()}
     if not path.with_suffix(".npz").exists():
@@ -236,6 +242,16 @@ def regen_file(
         detail = f"arrays not identical: {changed}; against the file's tolerances: " + (
             report.replace("\n", "\n    ") if report else "all within tolerance"
         )
+        if keep_arrays and not report:
+            kept = {**sidecar(gf, set_name), **{k: old_meta[k] for k in PROVENANCE}}
+            if set(old) == set(new):
+                kept["arrays"] = old_meta["arrays"]
+            if _body(kept) == _body(old_meta):
+                return "unchanged", f"arrays {changed} differ here within tolerance; kept"
+            if not dry_run:
+                write_sidecar(path, kept)
+            return "sidecar", (f"arrays within the new tolerances ({changed} differ in the "
+                               "last bits here); committed arrays and provenance kept")  # fmt: skip
         if not accept_changes:
             return "refused", detail
         if not dry_run:
@@ -294,6 +310,7 @@ def regen(
     accept_changes: bool = False,
     dry_run: bool = False,
     out: Callable = print,
+    keep_arrays: bool = False,
 ) -> int:
     """Regenerate the given (set name, build) pairs; 1 if a file was refused, else 0.
     Files of a set that its generator no longer produces are listed, never deleted."""
@@ -302,7 +319,7 @@ def regen(
         out(f"== golden/{name}/")
         files = build()
         for gf in files:
-            status, detail = regen_file(gf, name, golden_dir, accept_changes, dry_run)
+            status, detail = regen_file(gf, name, golden_dir, accept_changes, dry_run, keep_arrays)
             out(f"{status:9s} golden/{gf.path}.npz" + (f": {detail}" if detail else ""))
             refused += status == "refused"
         stale = sorted(set(committed(name, golden_dir)) - {gf.path for gf in files})

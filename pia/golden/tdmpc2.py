@@ -28,23 +28,38 @@ UPDATE_KEY_SEED = SEED + 4
 BATCH_SEED = (SEED, 7)
 """numpy default_rng seed of the update batch (its own generator: the older inputs stay)."""
 _PLAN = (
-    "deterministic for the stored noise; top-k and Gumbel argmax may flip under last-bit "
-    "changes (XLA version), so a failure here alone points to reassociation"
+    "deterministic for the stored noise; 6 iterations of elite selection and softmax "
+    "weighting amplify last-bit differences: measured 2.1e-5 between two x86 CPUs (Intel "
+    "Xeon, the writer, and AMD EPYC, 2026-12-22); top-k and Gumbel argmax may flip under "
+    "last-bit changes, so a failure here alone points to reassociation"
 )
+_CROSS_CPU = "(Intel Xeon, the writer, vs AMD EPYC, 2026-12-22)"
 TOLERANCES = {
     "z": tol(1e-6, "simplex weight", "float32 matmul + softmax"),
     "z_next": tol(1e-6, "simplex weight", "float32 matmul + softmax"),
     "reward_logits": tol(1e-5, "logit", "float32 3-layer MLP"),
     "reward": tol(1e-5, "reward", "decoded logits, symexp near 0"),
     "q_logits": tol(1e-5, "logit", "float32 3-layer MLP"),
-    "q": tol(1e-5, "value", "decoded logits"),
+    "q": tolerance(
+        1e-5,
+        3e-5,
+        "value",
+        "decoded logits: symexp of the expected bin "
+        "amplifies the logits' last bits by ~|q|; measured 6.1e-5 at |q| ~ 10 " + _CROSS_CPU,
+    ),
     "pi_mean_action": tol(1e-6, "action in [-1, 1]", "float32 MLP"),
     "pi_action": tol(1e-6, "action in [-1, 1]", "stored noise"),
     "pi_log_prob": tol(1e-4, "nat", "sum over A of logs"),
-    "plan_action": tol(1e-5, "action in [-1, 1]", _PLAN),
-    "plan_mean": tol(1e-5, "action in [-1, 1]", _PLAN),
-    "plan_std": tol(1e-5, "action in [-1, 1]", _PLAN),
-    "plan_value": tol(1e-4, "return", "sum over the horizon; " + _PLAN),
+    "plan_action": tol(1e-4, "action in [-1, 1]", _PLAN),
+    "plan_mean": tol(1e-4, "action in [-1, 1]", _PLAN),
+    "plan_std": tol(1e-4, "action in [-1, 1]", _PLAN),
+    "plan_value": tolerance(
+        1e-4,
+        3e-4,
+        "return",
+        "sum over the horizon of decoded rewards "
+        "and the terminal Q; measured 7.7e-4 at 13.6 " + _CROSS_CPU + "; " + _PLAN,
+    ),
     "update_losses": tolerance(
         1e-5,
         1e-5,
