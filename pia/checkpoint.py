@@ -21,8 +21,21 @@ def _key_str(path) -> str:
     return "/".join(str(jax.tree_util.keystr((p,))).strip("[]'.") for p in path) or "root"
 
 
+def cpu_model() -> str:
+    """The processor's model name (Linux: /proc/cpuinfo), else platform's best guess: float
+    results differ in the last bits between CPU kinds (reference/porting.md, Across CPUs),
+    so provenance names it."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
 def versions() -> dict[str, str]:
-    """Versions that a checkpoint or golden file records for provenance."""
+    """Versions (and the CPU) that a checkpoint or golden file records for provenance."""
     import jax
     import optax
 
@@ -34,6 +47,7 @@ def versions() -> dict[str, str]:
         "numpy": np.__version__,
         "jax": jax.__version__,
         "optax": optax.__version__,
+        "cpu": cpu_model(),
     }
 
 

@@ -29,11 +29,13 @@ class FakeCli:
 
     def __init__(self):
         self.calls: list[str] = []
+        self.argvs: list[list[str]] = []
         self.fail: list[str] = []
 
     def __call__(self, argv):
         run = Path(argv[argv.index("--run-dir") + 1])
         self.calls.append(str(run))
+        self.argvs.append(list(argv))
         if str(run) in self.fail:
             self.fail.remove(str(run))
             raise RuntimeError("injected failure")
@@ -64,6 +66,9 @@ def test_resume_runs_each_cell_once(tmp_path, fake):
     assert st["cells"]["dataset"]["done"] == 4 and st["eta_s"] == 0.0
     record = json.loads((tmp_path / plan.cells[-1].id / "cell.json").read_text())
     assert record["attempts"] == 1 and record["wall_s"] >= 0
+    assert record["cpu"] and record["argv"] == list(plan.cells[-1].argv)  # the identity's
+    # each cell generates its datasets in the runner's process: one cell per core
+    assert all(a[-2:] == ["--jobs", "1"] and "--jobs" not in a[:-2] for a in fake.argvs)
 
 
 def test_a_cell_without_its_output_is_not_done(tmp_path, fake):

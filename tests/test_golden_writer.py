@@ -38,7 +38,7 @@ def test_written_file_reads_back_exactly_with_a_schema_sidecar(tmp_path):
     assert meta["schema"] == golden.SCHEMA and meta["file"] == "demo/one.npz"
     assert meta["generator"] == "pia.golden.demo" and meta["inputs"] == ["in/x"]
     assert meta["regen"] == "python cli.py golden demo --regen"
-    assert {"python", "numpy", "jax"} <= set(meta["versions"]) and meta["git_commit"]
+    assert {"python", "numpy", "jax", "cpu"} <= set(meta["versions"]) and meta["git_commit"]
     assert meta["arrays"]["y"] == {"shape": [4, 2], "dtype": "float64", "unit": "m",
                                    "axes": ["row", "col"]}  # fmt: skip
     for k, v in gf.arrays.items():

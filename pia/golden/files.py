@@ -41,7 +41,7 @@ SIDECAR_FIELDS: dict[str, str] = {
     "regen": "the command that regenerates it",
     "git_commit": "HEAD of the checkout that wrote it",
     "created": "when it was written, UTC, ISO 8601",
-    "versions": "python, numpy, jax, optax and pia versions of the writer",
+    "versions": "python, numpy, jax, optax and pia versions and the CPU of the writer",
     "arrays": "name -> shape, dtype and, where known, unit, axes (one name per axis) and "
     "labels (axis name -> the names of its entries)",
     "inputs": "the arrays a port feeds to its implementation; the others are outputs",
