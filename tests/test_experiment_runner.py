@@ -228,3 +228,21 @@ def test_ray_executor_without_ray_says_how_to_get_it(tmp_path, capsys):
     assert cli.main(["experiment", "tiny", "--root", str(root), "--executor", "ray"]) == 2
     assert "pia[ray]" in capsys.readouterr().err
     assert not root.exists()  # reported before any work
+
+
+def test_only_seeds_runs_those_seeds_cells_and_the_tables_count_all(tmp_path, fake):
+    """`--only-seeds 1`: seed 1's datasets and runs only, with the ids of the full plan, so a
+    later full run (or the tables) finds them done; an unknown seed stops before work."""
+    plan = make_plan(EXPERIMENTS["tiny"], tmp_path)
+    one = plan.only_seeds((1,))
+    assert one.cells and {c.seed for c in one.cells} == {1}
+    assert {c.id for c in one.cells} == {c.id for c in plan.cells if c.seed == 1}
+    run_sequential(one, log=lambda s: None)
+    assert len(fake.calls) == len(one.cells)
+    assert all("/seed-1" in c for c in fake.calls)
+    st = status(plan)
+    assert st["cells"]["run"]["done"] == len([c for c in one.cells if c.kind == "run"])
+    run_sequential(plan, log=lambda s: None)  # the rest: seed 0 only
+    assert len(fake.calls) == len(plan.cells)
+    with pytest.raises(ValueError, match=r"--only-seeds \[5\]: not among the plan's seeds"):
+        plan.only_seeds((5,))

@@ -36,8 +36,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         skip_unavailable=args.skip_unavailable, tasks=tuple(args.tasks or ()),
         rows=tuple(args.rows or ()),
     )  # fmt: skip
+    work = plan.only_seeds(tuple(args.only_seeds)) if args.only_seeds else plan
     if args.status:
-        print(format_status(plan, status(plan)))
+        print(format_status(work, status(work)))
         return 0
     if args.export:
         from pia.experiments.runner import export
@@ -51,13 +52,13 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
             connect(args.ray_address)  # a missing Ray or cluster is reported before any work
         write_json_atomic(plan.root / f"experiment-{exp.name}.json", plan_json(plan))
-        print(format_status(plan, status(plan)))
+        print(format_status(work, status(work)))
         if args.executor == "ray":
             from pia.experiments.ray_executor import run_ray
 
-            result = run_ray(plan, attempts=args.attempts, address=args.ray_address)
+            result = run_ray(work, attempts=args.attempts, address=args.ray_address)
         else:
-            result = run_sequential(plan, attempts=args.attempts)
+            result = run_sequential(work, attempts=args.attempts)
     else:
         result = {"done": [], "failed": {}, "blocked": {}}
     tables = aggregate(plan)
@@ -91,6 +92,10 @@ def register(subparsers) -> None:
                    "| simplified | sac-ode | tiny")  # fmt: skip
     p.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 (default: the "
                    "experiment's, 3 as in the paper)")  # fmt: skip
+    p.add_argument("--only-seeds", type=int, nargs="+", default=None, metavar="S",
+                   help="run (and --status) only the cells of these seeds, e.g. one more seed "
+                   "without the others' datasets; the tables still count every finished "
+                   "seed")  # fmt: skip
     p.add_argument("--preset", default=None, help="run preset of every cell (default: the "
                    "experiment's)")  # fmt: skip
     p.add_argument("--methods", nargs="*", default=None, help="only the rows of these methods")

@@ -27,7 +27,7 @@ import json
 import math
 import os
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from pia.experiments.definitions import Data, Experiment, Row, Task
@@ -97,6 +97,16 @@ class Plan:
 
     def run_cells(self, row: str, task: str) -> list[Cell]:
         return [c for c in self.cells if c.kind == "run" and c.row == row and c.task == task]
+
+    def only_seeds(self, seeds: tuple[int, ...]) -> Plan:
+        """The cells of these seeds alone (`--only-seeds`: what to run now, e.g. one more
+        seed on a fresh machine without regenerating the other seeds' datasets); the cells
+        keep their identities, so the full plan's tables count them with the rest."""
+        bad = sorted(set(seeds) - set(self.seeds))
+        if bad:
+            raise ValueError(f"--only-seeds {bad}: not among the plan's seeds {list(self.seeds)}"
+                             " (raise --seeds)")  # fmt: skip
+        return replace(self, cells=tuple(c for c in self.cells if c.seed in seeds))
 
 
 def _split_tracks(spec: str, family: str) -> list[str]:
