@@ -162,9 +162,12 @@ def test_probe_metrics_match_a_direct_evaluation():
         q.append(np.asarray(wm.Q_values(wm.Q(params["q"], CFG, z, a_b, task), CFG)).mean(0))
     q = np.stack(q, axis=1)  # (S, 3): right, straight, left
     assert m["probe/rest_q_straight"] == pytest.approx(q[:, 1].mean(), rel=1e-5, abs=1e-6)
-    assert m["probe/rest_q_spread"] == pytest.approx((q.max(1) - q.min(1)).mean(), abs=1e-5)
+    # differences of decoded Qs: float32 rounding of each Q scales with |Q| (~10 here; the
+    # jitted probe and these eager calls differed by 1.9e-5 on an AMD EPYC, 2026-12-22)
+    tol = 1e-5 * (1.0 + float(np.abs(q).max()))
+    assert m["probe/rest_q_spread"] == pytest.approx((q.max(1) - q.min(1)).mean(), abs=tol)
     margin = (q[:, 1] - np.maximum(q[:, 0], q[:, 2])).mean()
-    assert m["probe/rest_straight_margin"] == pytest.approx(margin, abs=1e-5)
+    assert m["probe/rest_straight_margin"] == pytest.approx(margin, abs=tol)
     assert 0.0 <= m["probe/rest_prior_steer_abs"] <= 1.0
 
 
