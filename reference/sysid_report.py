@@ -226,25 +226,20 @@ one at grip 1); the same steering at a flying start on the oval reaches 0.707 x 
 lateral acceleration at grip 0.7 as at 1.0; the default leaves the env goldens and the
 datasets' fingerprints unchanged.
 
-**The comparison, not run yet** (`cli.py experiment grip`, issue 19): PIA-MBRL-AC,
-PIA-MBRL-ODE, the grip family (0.8-1.05) and the identified ODE as rows, the same 6 target
-datasets per seed, one stage B per row and seed shared by every task. Tasks: sequoia's
-optimal, green and dusty surfaces (the paper's SIL rows) and the oval optimal and dusty. The
-oval is there because it is the only built-in track where agents lap at this scale (rq1: 2 of
-3 PIA-MBRL-ODE seeds; on sequoia no model passes the first hairpin, Table 10's null result),
-so the question "does the family close at least half of the optimal -> dusty lap-time loss
-that the nominal ODE leaves?" can only be answered there: `cli.py experiment grip --preset
-default --tasks oval oval-dusty` (rq1's PIA-MBRL-ODE and -AC oval cells count as done; 39
-dataset cells and 18 run cells for 3 seeds, about 7 core-hours on this 2-core VM; `--only-seeds
-S` runs a seed at a time).
+**The comparison, not run yet** (`cli.py experiment grip`, issue 19; no result exists and
+none is claimed here): (a) target data only (PIA-MBRL-AC), (b) plus nominal ODE data
+(PIA-MBRL-ODE), (c) plus the grip family (0.8-1.05), (d) plus the identified ODE
+(reference/sysid_f3_identified.json) as rows, the same 6 target datasets per seed, one stage
+B per row and seed shared by every task. Tasks: sequoia's optimal, green and dusty surfaces
+(the paper's SIL rows) and the oval optimal and dusty. The oval is there because it is the
+only built-in track where agents lap at this scale (rq1: 2 of 3 PIA-MBRL-ODE seeds; on
+sequoia no model passes the first hairpin, Table 10's null result), so the question "does
+the family close at least half of the optimal -> dusty lap-time loss that the nominal ODE
+leaves?" can only be answered there: `cli.py experiment grip --preset default --tasks oval
+oval-dusty` (rq1's PIA-MBRL-ODE and -AC oval cells count as done; 39 dataset cells and 18
+run cells for 3 seeds, about 7 core-hours on this 2-core VM; `--only-seeds S` runs a seed at
+a time).
 
-**Not run yet:** the experiment the family is for, `python cli.py experiment grip --preset
-default` (pia/experiments/definitions.py; reference/experiments.md): (a) target data only
-(PIA-MBRL-AC), (b) plus nominal ODE data, (c) plus the grip family (0.8-1.05), (d) plus the
-identified ODE (reference/sysid_f3_identified.json), each finetuned on sequoia (the SIL
-stand-in) dusty, green and optimal, 3 seeds, one stage B per row and seed. Its question: does
-(c) close at least half of the optimal -> dusty loss that (b) leaves? No result exists and
-none is claimed here.
 """
 """Text of the grip-family section (no measurement here: the flag and what it does)."""
 
