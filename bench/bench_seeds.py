@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from pia.checkpoint import cpu_model
 from pia.env.actions import ACT_DIM  # the racing env: [steer, throttle, brake]
 from pia.env.observation import OBS_DIM  # its 125 ACGym channels
 from pia.store import Dataset, DatasetMeta, DatasetWriter, SequenceSampler
@@ -62,16 +62,6 @@ def synthetic_datasets(root: Path, episodes: int, steps: int) -> list[Dataset]:
                 )
         out.append(Dataset.open(path))
     return out
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def default_agent_config(batch: int):
@@ -190,7 +180,7 @@ def main() -> None:
         "updates_per_block": K,
         "rounds": args.rounds,
         "compile_and_warmup_s": compile_s,
-        "machine": f"{cpu_name()}, {len(os.sched_getaffinity(0))} usable core(s)",
+        "machine": f"{cpu_model()}, {len(os.sched_getaffinity(0))} usable core(s)",
         "jax": jax.__version__,
         "XLA_FLAGS": os.environ.get("XLA_FLAGS", ""),
     }

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 from pathlib import Path
@@ -67,7 +66,7 @@ def episode_cap_warning(cfg: RunConfig) -> str:
     """A warning, before any work, when the finetuning episode cap is shorter than the
     finetuning track's floor (pia.track.MIN_EPISODE_S: the reference driver itself times no
     lap there within the cap, so no best lap could be measured); '' otherwise."""
-    from pia.dynamics.protocol import CONTROL_DT_S
+    from pia.dynamics.protocol import CONTROL_DT_S, steps_covering
     from pia.track import MIN_EPISODE_S
 
     f = cfg.finetune
@@ -75,7 +74,7 @@ def episode_cap_warning(cfg: RunConfig) -> str:
     cap_s = f.max_episode_steps * CONTROL_DT_S
     if cap_s >= floor:
         return ""
-    steps = math.ceil(floor / CONTROL_DT_S - 1e-9)
+    steps = steps_covering(floor)
     return (f"warning: --finetune.max_episode_steps {f.max_episode_steps} ({cap_s:g} s) is "
             f"shorter than {f.track}'s {floor:g} s floor: the reference driver times no lap "
             f"from rest there within it, so no best lap can be measured; "

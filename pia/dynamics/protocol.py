@@ -7,6 +7,7 @@ All arrays are batched over a leading axis of N cars and float64.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -18,6 +19,12 @@ brake in [0, 1], gear in {1..6}. One control is held for one 25 Hz period (40 ms
 
 CONTROL_DT_S = 0.04
 """Control period, s: 25 Hz, as ACGym and Appendix C."""
+
+
+def steps_covering(seconds: float) -> int:
+    """The fewest control periods that last at least `seconds` (1e-9 s of float slack)."""
+    return math.ceil(seconds / CONTROL_DT_S - 1e-9)
+
 
 RPM_PER_RADPS = 60.0 / (2.0 * np.pi)
 """C.5: converts rad/s to rpm (every dynamics' engine speed)."""

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import zlib
 from dataclasses import dataclass, field, replace
@@ -148,13 +147,13 @@ def _episode_flags(tasks: list[Task], preset: str) -> dict[str, list[str]]:
     `min_episode_s` (none when the preset's is long enough; the experiment's and row's flags
     still win)."""
     from pia.commands.pipeline import builtin_presets
-    from pia.dynamics.protocol import CONTROL_DT_S
+    from pia.dynamics.protocol import steps_covering
 
     presets = builtin_presets()
     cap = presets[preset].finetune.max_episode_steps if preset in presets else 0
     out = {}
     for task in tasks:
-        steps = math.ceil(task.min_episode_s / CONTROL_DT_S - 1e-9)
+        steps = steps_covering(task.min_episode_s)
         out[task.name] = ["--finetune.max_episode_steps", str(steps)] if steps > cap else []
     return out
 

@@ -357,12 +357,16 @@ def generate_datasets(
         raise ValueError(f"jobs {jobs}: give 1 or more")
     stats: list[dict | None] = [None] * len(work)
     with Progress(len(work), "build-buffer", enabled=bool(work)) as bar:
+
+        def done(i: int, result: dict) -> None:
+            stats[i] = result
+            if on_done:
+                on_done(work[i][0], result)
+            bar.update(1, dataset=work[i][0].name)
+
         if jobs == 1 or len(work) <= 1:
             for i, (path, spec, seed) in enumerate(work):
-                stats[i] = generate_dataset(path, spec, cfg, seed=seed)
-                if on_done:
-                    on_done(path, stats[i])
-                bar.update(1, dataset=path.name)
+                done(i, generate_dataset(path, spec, cfg, seed=seed))
             return stats
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -375,15 +379,12 @@ def generate_datasets(
                        for i, (path, spec, seed) in enumerate(work)}  # fmt: skip
             for fut in as_completed(futures):
                 i = futures[fut]
-                path = work[i][0]
                 try:
-                    stats[i] = fut.result()
+                    result = fut.result()
                 except Exception as err:  # noqa: BLE001 (re-raised below, after the others)
                     errors.append((i, err))
                     continue
-                if on_done:
-                    on_done(path, stats[i])
-                bar.update(1, dataset=path.name)
+                done(i, result)
         if errors:
             i, err = min(errors, key=lambda e: e[0])
             others = f" ({len(errors) - 1} more failed)" if len(errors) > 1 else ""
