@@ -95,6 +95,10 @@ def test_keep_arrays_rewrites_only_the_sidecar_of_arrays_within_the_new_toleranc
         k: meta_before[k] for k in ("git_commit", "created", "versions")
     }
     golden.validate(meta, golden.load("demo/one", tmp_path)[1])
+    # an added array cannot be kept out of the committed file: refused, nothing written
+    more = golden.GoldenFile(**{**moved.__dict__, "arrays": {**moved.arrays, "z": np.ones(2)}})
+    assert regen_file(more, "demo", tmp_path, keep_arrays=True)[0] == "refused"
+    assert json.loads(sidecar.read_text()) == meta and npz.read_bytes() == arrays_before
 
 
 def test_regen_reports_refusals_and_stale_files(tmp_path):

@@ -228,7 +228,9 @@ def regen_file(
     keep_arrays: where the arrays differ but every one is within the generator's (new)
     tolerances, write only the sidecar and keep the committed arrays and their provenance
     (status 'sidecar'): how a tolerance or description changes on a machine whose floats
-    differ from the writer's in the last bits (another CPU); beyond tolerance it refuses."""
+    differ from the writer's in the last bits (another CPU); beyond tolerance, or with an
+    array added or removed (the committed file would not hold what the sidecar lists), it
+    refuses."""
     path = golden_dir / gf.path
     new = {k: np.asarray(v) for k, v in gf.arrays.items()}
     if not path.with_suffix(".npz").exists():
@@ -242,10 +244,9 @@ def regen_file(
         detail = f"arrays not identical: {changed}; against the file's tolerances: " + (
             report.replace("\n", "\n    ") if report else "all within tolerance"
         )
-        if keep_arrays and not report:
-            kept = {**sidecar(gf, set_name), **{k: old_meta[k] for k in PROVENANCE}}
-            if set(old) == set(new):
-                kept["arrays"] = old_meta["arrays"]
+        if keep_arrays and not report and set(old) == set(new):  # an added array needs a write
+            kept = {**sidecar(gf, set_name), "arrays": old_meta["arrays"]}
+            kept.update({k: old_meta[k] for k in PROVENANCE})
             if _body(kept) == _body(old_meta):
                 return "unchanged", f"arrays {changed} differ here within tolerance; kept"
             if not dry_run:
