@@ -225,10 +225,12 @@ def racing_episode_params(env) -> EpisodeParams | None:
 def racing_meta(env, source_id: str, policy: str, seed: int, track_id: str | None = None, **extra):
     """DatasetMeta for episodes of a `RacingVectorEnv` (track and dynamics read from its core).
     With a grip family (EnvConfig.grip_scale_range) the meta records the grip per episode
-    (episode_params, fed by `racing_episode_params`) and the range in extra; without one
+    (episode_params, fed by `racing_episode_params`) and the range in extra, and rules other
+    than the defaults in extra["env_rules"] (pia.env.config.changed_rules); without either
     it is the meta of before, field for field."""
     import pia
     from pia.env.actions import ACTION_SEMANTICS
+    from pia.env.config import changed_rules
     from pia.env.observation import LAYOUT_NAME, OBS_DIM
     from pia.store import DatasetMeta
 
@@ -236,6 +238,9 @@ def racing_meta(env, source_id: str, policy: str, seed: int, track_id: str | Non
     family = core.cfg.grip_family
     if family:
         extra = {**extra, "grip_scale_range": list(core.cfg.grip_scale_range)}
+    rules = changed_rules(core.cfg)
+    if rules:  # the env's rules where they are not the defaults (reward, termination, ...)
+        extra = {**extra, "env_rules": rules}
     return DatasetMeta(
         obs_layout=LAYOUT_NAME,
         obs_dim=OBS_DIM,

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import pytest
 
 import cli
-from pia.pipeline.config import AgentConfig, BufferConfig, RunConfig
+from pia.pipeline.config import NO_FLAG, AgentConfig, BufferConfig, RunConfig
 
 BAD = [
     ("--name", [""], "empty"),
@@ -123,12 +123,21 @@ BAD = [
     ("--sac.batch_size", ["0"], ">= 1"),
     ("--sac.start_steps", ["-1"], ">= 0"),
     ("--sac.utd_ratio", ["-0.5"], ">= 0"),
+    ("--env.green_lap_gain", ["0"], "green_lap_gain must be > 0"),
+    ("--env.reward_alpha_per_m", ["nan"], "must be finite and >= 0"),
+    ("--env.low_speed_rule", ["fia"], "choose one of ['acgym', 'paper']"),
+    ("--env.low_speed_grace_s", ["-1"], "must be finite and >= 0"),
+    ("--env.wheels_out_limit", ["5"], "must be in 1..4"),
+    ("--env.track_width_m", ["0"], "track_width_m must be > 0"),
+    ("--env.random_start_speed_frac", ["0.8", "0.4"], "0 <= lo <= hi"),
 ]
 
 
 def config_flags(cls=RunConfig, prefix="") -> set[str]:
     out = set()
     for f in dataclasses.fields(cls):
+        if f"{prefix}{f.name}" in NO_FLAG:
+            continue  # set by the stages (RunConfig's STAGE_ENV_FIELDS): no flag
         if dataclasses.is_dataclass(f.default_factory):
             out |= config_flags(f.default_factory, f"{prefix}{f.name}.")
         else:

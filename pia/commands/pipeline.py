@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from pia.pipeline import flags
-from pia.pipeline.config import RunConfig, presets
+from pia.pipeline.config import NO_FLAG, RunConfig, presets
 from pia.pipeline.rundir import RunDir
 
 DEFAULT_PRESET = "default"
@@ -203,7 +203,9 @@ def _common(p: argparse.ArgumentParser, with_config: bool = True) -> None:
     p.add_argument("--preset", default=DEFAULT_PRESET, help="smoke | default | mini | paper | ode")
     p.add_argument("--run-dir", default=None, help="run directory (default: runs/PRESET)")
     if with_config:
-        flags.add_flags(p.add_argument_group("configuration (override the preset)"), RunConfig)
+        flags.add_flags(
+            p.add_argument_group("configuration (override the preset)"), RunConfig, skip=NO_FLAG
+        )
 
 
 def register(subparsers) -> None:

@@ -15,7 +15,7 @@ import json
 
 from pia.commands.pipeline import DEFAULT_PRESET, resolve
 from pia.pipeline import flags
-from pia.pipeline.config import RunConfig
+from pia.pipeline.config import NO_FLAG, RunConfig
 from pia.pipeline.rundir import RunDir
 
 
@@ -75,5 +75,7 @@ def register(subparsers) -> None:
     p.add_argument("--run-dir", default=None,
                    help="run directory template with {seed} (default: runs/PRESET-s{seed}); "
                    "each must hold its buffer (`cli.py build-buffer --seed S`)")  # fmt: skip
-    flags.add_flags(p.add_argument_group("configuration (override the preset)"), RunConfig)
+    flags.add_flags(
+        p.add_argument_group("configuration (override the preset)"), RunConfig, skip=NO_FLAG
+    )
     p.set_defaults(func=cmd_pretrain_seeds)

@@ -142,3 +142,26 @@ class EnvConfig:
     @property
     def low_speed_s(self) -> float:
         return LOW_SPEED_RULES[self.low_speed_rule][1]
+
+
+RULE_FIELDS = (
+    "green_lap_gain", "reward_alpha_per_m", "low_speed_rule", "low_speed_grace_s",
+    "wheels_out_limit", "track_width_m", "random_start_speed_frac", "actions",
+)  # fmt: skip
+"""The EnvConfig fields that set the rules of an episode (reward, termination, the car's width,
+rolling starts, the green surface's gain, the action convention), as opposed to where and how
+long it drives (surface, start, cap, grip range)."""
+
+
+def changed_rules(cfg: EnvConfig) -> dict:
+    """{field: value as JSON} of the RULE_FIELDS that differ from EnvConfig's defaults: what
+    a dataset's manifest records (nothing for the defaults, so their manifests stay as before)."""
+    import dataclasses
+
+    default = EnvConfig()
+    out = {}
+    for name in RULE_FIELDS:
+        value = getattr(cfg, name)
+        if value != getattr(default, name):
+            out[name] = dataclasses.asdict(value) if name == "actions" else value
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}

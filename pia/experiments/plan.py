@@ -274,7 +274,7 @@ def make_plan(
             tasks.append(task)
     root = Path(root).expanduser().resolve()
     seed_list = tuple(range(n_seeds))
-    data_flags = _section_flags(exp.flags, ("buffer", "agent"))
+    data_flags = _section_flags(exp.flags, ("buffer", "agent", "env"))  # env: its rules
     generator = _buffer_generator(preset, data_flags)
     datasets: dict[str, Cell] = {}
 

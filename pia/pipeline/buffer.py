@@ -280,9 +280,7 @@ def generate_dataset(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -
             vectorization_mode="vector_entry_point",
             track=spec.track,
             dynamics=spec.make_dynamics(),
-            max_episode_steps=b.max_episode_steps,
-            start=mode,
-            grip_scale_range=spec.grip_range,
+            config=cfg.data_env(mode, spec.grip_range),
         )
         try:
             core = env.core
@@ -321,10 +319,7 @@ def _generate_sac(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -> d
         vectorization_mode="vector_entry_point",
         track=spec.track,
         dynamics=spec.make_dynamics(),
-        max_episode_steps=b.max_episode_steps,
-        start="mixed",
-        mixed_line_prob=b.line_start_fraction,
-        grip_scale_range=spec.grip_range,
+        config=cfg.data_env("mixed", spec.grip_range),
     )
     try:
         return sac_generate(

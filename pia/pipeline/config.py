@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pia.env.actions import ActionConfig
+from pia.env.config import EnvConfig
 from pia.pipeline.checks import flag, param, validate
 from pia.pipeline.method_config import (
     METHODS,
@@ -400,6 +402,11 @@ class RunConfig:
     agent: AgentConfig = field(default_factory=AgentConfig)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
     finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    """The racing environment's rules, the same in every stage (pia.env.config.EnvConfig:
+    reward, termination, car width, rolling-start speeds, the green surface's gain). Where
+    and how long each stage drives is the stage's own (STAGE_ENV_FIELDS): `finetune_env()`
+    and `data_env()` are the environments the stages build."""
     fowm: FOWMMethodConfig = field(default_factory=FOWMMethodConfig)
     iql: IQLMethodConfig = field(default_factory=IQLMethodConfig)
     sac: SACMethodConfig = field(default_factory=SACMethodConfig)
@@ -418,12 +425,37 @@ class RunConfig:
                     f"{flag(section, 'max_episode_steps')} {steps} is shorter than the planning "
                     f"horizon {horizon} of {where}: no training sequence would fit in an episode"
                 )
+        default_env = EnvConfig()
+        for name, where in STAGE_ENV_FIELDS.items():
+            if getattr(self.env, name) != getattr(default_env, name):
+                raise ValueError(
+                    f"env.{name} {getattr(self.env, name)!r}: each stage sets it, not the env "
+                    f"section; use {where}"
+                )
         b = self.buffer
         if self.method in TARGET_ONLY and not (b.sim_tracks or b.datasets):
             raise ValueError(
                 f"--method {self.method} trains on the target-simulator datasets alone, and "
                 "this configuration has none: set --buffer.sim_tracks (or --buffer.datasets)"
             )
+
+    def finetune_env(self) -> EnvConfig:
+        """Environment E of Algorithm 1: finetuning, evaluation, the report's baseline rows
+        and the probes drive in it (on `finetune.track` with `finetune.dynamics`)."""
+        f = self.finetune
+        return dataclasses.replace(
+            self.env, surface=f.surface, start=f.start, max_episode_steps=f.max_episode_steps
+        )
+
+    def data_env(self, start: str, grip_range: tuple[float, float]) -> EnvConfig:
+        """The environment a generated dataset is driven in (stage A, on the optimal surface):
+        starts `start` ('line', 'random', or 'mixed' with `buffer.line_start_fraction`),
+        `buffer.max_episode_steps`, and its grip range (DatasetSpec.grip_range)."""
+        b = self.buffer
+        return dataclasses.replace(
+            self.env, start=start, max_episode_steps=b.max_episode_steps,
+            mixed_line_prob=b.line_start_fraction, grip_scale_range=tuple(grip_range),
+        )  # fmt: skip
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -439,6 +471,9 @@ class RunConfig:
         for (section, name), before in ADDED_FIELDS.items():
             if _json(blob[section][name]) == before:
                 del blob[section][name]
+        for section, cls in ADDED_SECTIONS.items():
+            if _json(blob[section]) == _json(dataclasses.asdict(cls())):
+                del blob[section]
         return blob
 
     @classmethod
@@ -456,6 +491,27 @@ ADDED_FIELDS: dict[tuple[str, str], Any] = {
 existed, which must be its default: fields added after run directories were made. Add a new
 field here when it is added, so that earlier runs (experiment cells above all) resume."""
 
+ADDED_SECTIONS: dict[str, type] = {"env": EnvConfig}
+"""Sections added after run directories were made, left out of config.json and the digests
+while they hold their defaults (the behaviour before they existed), as ADDED_FIELDS."""
+
+STAGE_ENV_FIELDS: dict[str, str] = {
+    "surface": "--finetune.surface (datasets are generated on the optimal surface)",
+    "start": "--finetune.start (finetuning) and --buffer.line_start_fraction (datasets)",
+    "mixed_line_prob": "--buffer.line_start_fraction",
+    "max_episode_steps": "--finetune.max_episode_steps and --buffer.max_episode_steps",
+    "grip_scale_range": "--buffer.ode_grip_range",
+    "actions": (
+        "no flag: every dataset of B_offline and every agent uses ACGym's delta actions at "
+        "its rates (pia.env.actions.ACTION_SEMANTICS); a standalone env takes an ActionConfig"
+    ),
+}
+"""EnvConfig fields that RunConfig.env leaves at their defaults (no `--env.*` flag): each stage
+sets them (`finetune_env`, `data_env`), and the action convention is fixed for the pipeline."""
+
+NO_FLAG = frozenset(f"env.{name}" for name in STAGE_ENV_FIELDS)
+"""RunConfig fields without a command-line flag (pia.pipeline.flags.add_flags `skip`)."""
+
 
 def _json(value: Any) -> Any:
     return json.loads(json.dumps(value))
@@ -469,7 +525,7 @@ def _from_dict(cls, blob: dict[str, Any], where: str):
     if unknown:
         raise ValueError(f"{where}: unknown keys {unknown}; known: {sorted(fields)}")
     kwargs = {}
-    for name, value in blob.items():
+    for name, value in blob.items():  # a nested section's errors name their place below
         ftype = fields[name].type
         sub = _NESTED.get(ftype) if isinstance(ftype, str) else None
         if sub is not None:
@@ -478,6 +534,11 @@ def _from_dict(cls, blob: dict[str, Any], where: str):
             kwargs[name] = tuple(value)
         else:
             kwargs[name] = value
+    if cls in _UNFLAGGED:  # their own checks name the field, not the place: add it
+        try:
+            return cls(**kwargs)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{where}: {err}") from None
     return cls(**kwargs)
 
 
@@ -489,7 +550,10 @@ _NESTED = {
     "FOWMMethodConfig": FOWMMethodConfig,
     "IQLMethodConfig": IQLMethodConfig,
     "SACMethodConfig": SACMethodConfig,
+    "EnvConfig": EnvConfig,
+    "ActionConfig": ActionConfig,
 }
+_UNFLAGGED = (EnvConfig, ActionConfig)
 
 
 def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunConfig]:

@@ -51,14 +51,8 @@ def source_name(cfg: RunConfig) -> str:
 def make_env(cfg: RunConfig):
     from pia.env.racing import RacingEnv
 
-    f = cfg.finetune
-    return RacingEnv(
-        track=f.track,
-        dynamics=f.dynamics,
-        surface=f.surface,
-        max_episode_steps=f.max_episode_steps,
-        start=f.start,
-    )
+    return RacingEnv(track=cfg.finetune.track, dynamics=cfg.finetune.dynamics,
+                     config=cfg.finetune_env())  # fmt: skip
 
 
 def episode_seed(cfg: RunConfig, k: int) -> int:

@@ -43,14 +43,20 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
-def add_flags(parser: argparse.ArgumentParser, cls: type, prefix: str = "") -> None:
-    """Add one optional flag per (nested) field; defaults are None = 'not given'."""
+def add_flags(
+    parser: argparse.ArgumentParser, cls: type, prefix: str = "", skip: frozenset[str] = frozenset()
+) -> None:
+    """Add one optional flag per (nested) field, except the dotted names in `skip` (fields a
+    config sets elsewhere, e.g. RunConfig's STAGE_ENV_FIELDS); defaults are None = 'not
+    given'."""
     docs = field_docs(cls)
     for f in dataclasses.fields(cls):
         name = f"{prefix}{f.name}"
+        if name in skip:
+            continue
         sub = f.default_factory if f.default_factory is not dataclasses.MISSING else None
         if sub is not None and dataclasses.is_dataclass(sub):
-            add_flags(parser, sub, prefix=f"{name}.")
+            add_flags(parser, sub, prefix=f"{name}.", skip=skip)
             continue
         # argparse %-formats help text: a literal '%' in a docstring must be doubled
         kwargs: dict[str, Any] = {"default": None, "help": docs.get(f.name, "").replace("%", "%%")}
@@ -78,8 +84,10 @@ def overrides(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
-def apply(cfg: Any, changes: dict[str, Any]) -> Any:
-    """A copy of the frozen config with dotted-path changes applied (validated again)."""
+def apply(cfg: Any, changes: dict[str, Any], prefix: str = "") -> Any:
+    """A copy of the frozen config with dotted-path changes applied (validated again). A
+    section whose own checks do not name the flag (pia.env's EnvConfig) has its error
+    prefixed with the flags given to it."""
     nested: dict[str, dict[str, Any]] = {}
     top: dict[str, Any] = {}
     for path, value in changes.items():
@@ -89,5 +97,17 @@ def apply(cfg: Any, changes: dict[str, Any]) -> Any:
         else:
             top[head] = value
     for head, sub in nested.items():
-        top[head] = apply(getattr(cfg, head), sub)
-    return dataclasses.replace(cfg, **top)
+        top[head] = apply(getattr(cfg, head), sub, prefix=f"{prefix}{head}.")
+    try:
+        return dataclasses.replace(cfg, **top)
+    except ValueError as err:
+        if not prefix or "--" in str(err):
+            raise
+        given = ", ".join(f"--{prefix}{k} {_show(v)}" for k, v in sorted(top.items()))
+        raise ValueError(f"{given}: {err}") from None
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, tuple):
+        return " ".join(str(v) for v in value)
+    return str(value)

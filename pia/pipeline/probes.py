@@ -14,6 +14,8 @@ Drawing them uses generators of their own: the training batches are the same wit
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from pia.pipeline.buffer import SOURCES, track_vocab
@@ -31,7 +33,8 @@ def build_probes(cfg: RunConfig, offline_sampler) -> dict[str, tuple[np.ndarray,
     from pia.pipeline.finetune import source_name
 
     f = cfg.finetune
-    env = RacingEnv(track=f.track, dynamics=f.dynamics, surface=f.surface, start="line")
+    rest_env = dataclasses.replace(cfg.finetune_env(), start="line")  # the paper's start
+    env = RacingEnv(track=f.track, dynamics=f.dynamics, config=rest_env)
     obs, _ = env.reset(seed=0)
     env.close()
     vocab = track_vocab(cfg)
