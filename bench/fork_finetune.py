@@ -28,6 +28,9 @@ from pia.pipeline.config import RunConfig
 from pia.pipeline.reuse import NOT_READ_BY_PRETRAINING, read_by_pretraining, with_planning_fields
 from pia.pipeline.rundir import RunDir, config_digest, write_json_atomic
 
+FLOAT_FIELDS = ("updates_per_step", "online_fraction", "lr_scale")
+"""finetune fields given as JSON numbers that must be floats (1 -> 1.0)."""
+
 
 def parse_change(text: str) -> tuple[str, str, object]:
     """'section.field=JSON' -> (section, field, value); ValueError for a field pretraining
@@ -45,7 +48,7 @@ def parse_change(text: str) -> tuple[str, str, object]:
     except json.JSONDecodeError:
         value = raw  # a bare string such as prior
     if isinstance(value, int) and not isinstance(value, bool):
-        value = float(value) if name in ("updates_per_step", "online_fraction") else value
+        value = float(value) if name in FLOAT_FIELDS else value
     return section, name, value
 
 

@@ -30,7 +30,7 @@ def test_default_rules_leave_config_json_and_digests_as_before_the_section():
     the committed experiment cells and older run directories resume."""
     for name, cfg in builtin_presets().items():
         blob = cfg.experiment_dict()
-        assert "env" not in blob, name
+        assert "env" not in blob and "lr_scale" not in blob["finetune"], name
         assert RunConfig.from_dict(blob) == cfg  # the section is its default when absent
     changed = smoke(RULES)
     assert changed.experiment_dict()["env"]["low_speed_rule"] == "acgym"

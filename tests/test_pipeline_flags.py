@@ -96,6 +96,8 @@ BAD = [
     ("--finetune.updates_per_step", ["nan"], ">= 0"),
     ("--finetune.online_fraction", ["2"], "2.0: must be a finite number in (0, 1)"),
     ("--finetune.online_fraction", ["1"], "in (0, 1)"),
+    ("--finetune.lr_scale", ["0"], "in (0, 1]"),
+    ("--finetune.lr_scale", ["1.5"], "in (0, 1]"),
     ("--finetune.eval_episodes", ["0"], ">= 1"),
     ("--finetune.start", ["pits"], "choose one of"),
     ("--finetune.actor", ["mppi"], "choose one of"),

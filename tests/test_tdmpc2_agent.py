@@ -279,3 +279,27 @@ def test_act_policy_bounds_and_deterministic_evaluation():
     np.testing.assert_array_equal(a1, a2)
     assert a3.shape == (E, ACT_DIM) and float(jnp.abs(a3).max()) <= 1.0
     assert not np.allclose(a1, a3)
+
+
+def test_finetuning_lr_scale_scales_the_world_model_step_and_nothing_else(batch):
+    """`finetune.lr_scale` (pia.pipeline.finetune.finetune_update_config): the same first
+    update at a tenth of the rates moves every world-model parameter a tenth as far (Adam's
+    first step is lr * g / (|g| + eps), the same g from the same state and batch); the config
+    is returned as it is for 1, so the default run's updates are unchanged."""
+    from pia.pipeline.finetune import finetune_update_config
+
+    assert finetune_update_config(CFG, 1.0) is CFG
+    small = finetune_update_config(CFG, 0.1)
+    assert (small.lr, small.enc_lr) == (CFG.lr * 0.1, CFG.enc_lr * 0.1)
+    assert small.replace(lr=CFG.lr, enc_lr=CFG.enc_lr) == CFG
+    start = fresh_state()
+    full, _ = agent.update(_copy(start), CFG, batch)
+    tenth, _ = agent.update(_copy(start), small, batch)
+    moved = 0
+    for name in ("encoder", "dynamics", "reward", "q"):
+        trees = (start.params[name], full.params[name], tenth.params[name])
+        for p0, p1, p2 in zip(*map(jax.tree_util.tree_leaves, trees), strict=True):
+            d1, d2 = np.asarray(p1) - np.asarray(p0), np.asarray(p2) - np.asarray(p0)
+            np.testing.assert_allclose(d2, 0.1 * d1, rtol=2e-3, atol=1e-9)
+            moved += int(np.count_nonzero(d1))
+    assert moved > 0

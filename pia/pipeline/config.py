@@ -370,6 +370,12 @@ class FinetuneConfig:
     0 collects without updating (an ablation)."""
     online_fraction: float = param(0.5, lo=0, lo_open=True, hi=1, hi_open=True)
     """Share of each batch from B_online, in (0, 1) (Algorithm 1 lines 21-23: 50/50)."""
+    lr_scale: float = param(1.0, lo=0, lo_open=True, hi=1)
+    """Learning rates of the finetuning updates as a share of the agent's (its `lr` and the
+    world model's encoder lr), in (0, 1]: 1 is Algorithm 1 (the pretraining rates go on);
+    smaller steps keep the critic of a pretrained agent from swinging on the first few
+    hundred online transitions (issue 14, reference/pipeline.md). Planning and the saved
+    agent config are unchanged."""
     eval_episodes: int = param(1, lo=1)
     """Episodes of `cli.py eval` (planner without exploration noise)."""
     actor: str = param("planner", choices=("planner", "prior"))
@@ -483,6 +489,7 @@ class RunConfig:
 
 
 ADDED_FIELDS: dict[tuple[str, str], Any] = {
+    ("finetune", "lr_scale"): 1.0,
     ("buffer", "ode_grip_range"): [1.0, 1.0],
     ("buffer", "ode_signal"): "all",
     **{("agent", name): None for name in PRESET_FIELDS},

@@ -18,6 +18,7 @@ updates of one that was, and never counts an episode twice.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from pathlib import Path
@@ -163,6 +164,7 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
             f"no pretrained checkpoint in {run.checkpoints}: run `cli.py pretrain` first"
         )
     state, tcfg, meta = load_agent(source, run, cfg)
+    update_cfg = finetune_update_config(tcfg, f.lr_scale)
     episodes_done = int(meta.get("episodes_done", 0))
     rng = (
         rng_from_state(meta.get("sampler_rng"), f"checkpoint {source}")
@@ -214,7 +216,8 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
                 mixed = BalancedSampler(offline, online, fraction=1.0 - f.online_fraction)
                 info = {}
                 for _ in range(math.ceil(n_steps * f.updates_per_step)):
-                    state, info = agent.update(state, tcfg, mixed.sample(rng, tcfg.batch_size))
+                    batch = mixed.sample(rng, tcfg.batch_size)
+                    state, info = agent.update(state, update_cfg, batch)
                 if info:
                     run.log(
                         {
@@ -232,6 +235,17 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
         writer.close()
         env.close()
     return {"episodes": f.episodes, "wall_s": time.perf_counter() - t0}
+
+
+def finetune_update_config(agent_cfg, lr_scale: float):
+    """The agent config of the finetuning updates: the learning rates (`lr`, and `enc_lr`
+    where the agent has one) times `finetune.lr_scale`; the config itself for 1, so the
+    default run updates exactly as before. Adam's state does not hold the rate, so the
+    pretrained optimiser state goes on unchanged."""
+    if lr_scale == 1.0:
+        return agent_cfg
+    names = [n for n in ("lr", "enc_lr") if hasattr(agent_cfg, n)]
+    return dataclasses.replace(agent_cfg, **{n: getattr(agent_cfg, n) * lr_scale for n in names})
 
 
 def session_laps(run: RunDir, k: int, surface: str) -> int:
