@@ -109,3 +109,47 @@ def test_ray_executor_equals_sequential_and_reruns_a_failed_cell(sequential, tmp
     assert _per_seed(root) == _per_seed(sequential)
     ours, theirs = _episodes(root), _episodes(sequential)
     assert ours.keys() == theirs.keys() and ours == theirs  # every episode, exactly
+
+
+def test_local_executor_equals_sequential_and_reruns_a_failed_cell(sequential, tmp_path):
+    """`--executor local`: two cells at once in pinned spawned processes give every episode
+    of the sequential run exactly; a failed attempt is reported and rerun."""
+    from pia.experiments.local_executor import run_local, usable_cpus
+
+    jobs = min(2, len(usable_cpus()))
+    root = tmp_path / "root"
+    plan = make_plan(EXPERIMENTS["tiny"], root)
+    logs = []
+    execute = functools.partial(flaky_execute, marker_dir=str(tmp_path))
+    result = run_local(plan, jobs=jobs, execute=execute, log=logs.append)
+    failed_id = (tmp_path / "failed-once").read_text()
+    assert any("failed in its process" in x and failed_id in x for x in logs)  # reported
+    assert not result["failed"] and len(result["done"]) == 6  # and rerun, not dropped
+    assert json.loads((root / failed_id / "cell.json").read_text())["attempts"] == 2
+    assert "injected worker failure" in (root / failed_id / "cell.log").read_text()
+    assert cli.main(["experiment", "tiny", "--root", str(root), "--report-only",
+                     "--no-plots"]) == 0  # fmt: skip
+    assert _per_seed(root) == _per_seed(sequential)
+    ours, theirs = _episodes(root), _episodes(sequential)
+    assert ours.keys() == theirs.keys() and ours == theirs  # every episode, exactly
+
+
+def test_local_executor_reports_a_dead_process_and_refuses_impossible_jobs(tmp_path, capsys):
+    from pia.experiments.local_executor import check_jobs, run_local, usable_cpus
+
+    with pytest.raises(ValueError, match="--jobs 9999: this process may use"):
+        check_jobs(9999)
+    assert check_jobs(0) == len(usable_cpus())
+    code = cli.main(["experiment", "tiny", "--root", str(tmp_path / "x"), "--jobs", "2"])
+    assert code == 2 and "--jobs 2 is for --executor local" in capsys.readouterr().err
+    plan = make_plan(EXPERIMENTS["tiny"], tmp_path / "root", seeds=1)
+    logs = []
+    result = run_local(plan, jobs=1, execute=os_exit, attempts=2, log=logs.append)
+    assert len(result["failed"]) == 2 and len(result["blocked"]) == 1  # 2 datasets, 1 run
+    assert all("exit code 3 and no result" in e for e in result["failed"].values())
+    assert sum("failed in its process" in x for x in logs) == 4  # each tried twice
+
+
+def os_exit(cell, attempt):
+    """A cell's process that dies without a word (as one killed or out of memory would)."""
+    os._exit(3)

@@ -26,6 +26,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         exp = replace(exp, name=f"{exp.name}-preset-episodes", tasks=tasks)
     if args.attempts < 1:
         raise ValueError(f"--attempts {args.attempts}: must be >= 1")
+    if args.jobs and args.executor != "local":
+        raise ValueError(f"--jobs {args.jobs} is for --executor local (given: {args.executor})")
     preset = args.preset or exp.preset
     root = Path(args.root or f"runs/experiments-{preset}")
     if root.exists() and not root.is_dir():
@@ -51,12 +53,20 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             from pia.experiments.ray_executor import connect
 
             connect(args.ray_address)  # a missing Ray or cluster is reported before any work
+        if args.executor == "local":
+            from pia.experiments.local_executor import check_jobs
+
+            check_jobs(args.jobs)  # before any work
         write_json_atomic(plan.root / f"experiment-{exp.name}.json", plan_json(plan))
         print(format_status(work, status(work)))
         if args.executor == "ray":
             from pia.experiments.ray_executor import run_ray
 
             result = run_ray(work, attempts=args.attempts, address=args.ray_address)
+        elif args.executor == "local":
+            from pia.experiments.local_executor import run_local
+
+            result = run_local(work, jobs=args.jobs, attempts=args.attempts)
         else:
             result = run_sequential(work, attempts=args.attempts)
     else:
@@ -116,7 +126,12 @@ def register(subparsers) -> None:
                    "failed / left and an ETA; run nothing")  # fmt: skip
     p.add_argument("--report-only", action="store_true", help="tables and plots of the "
                    "finished cells; run nothing")  # fmt: skip
-    p.add_argument("--executor", choices=("sequential", "ray"), default="sequential")
+    p.add_argument("--executor", choices=("sequential", "local", "ray"), default="sequential",
+                   help="sequential: one cell at a time in this process; local: --jobs cells "
+                   "at once, each in its own process pinned to one CPU with single-threaded "
+                   "XLA (how reference/results/ ran); ray: a Ray cluster")  # fmt: skip
+    p.add_argument("--jobs", type=int, default=0,
+                   help="--executor local: cells at once (default 0: one per CPU)")  # fmt: skip
     p.add_argument("--ray-address", default=None, help="Ray cluster (default: $RAY_ADDRESS, "
                    "else a local Ray)")  # fmt: skip
     p.add_argument("--root", default=None, help="experiment root (default: "

@@ -16,14 +16,8 @@ import os
 from collections.abc import Callable
 
 from pia.experiments.plan import Cell, Plan
-from pia.experiments.runner import (
-    DONE,
-    CellFailed,
-    blocked_by,
-    cell_state,
-    execute_cell,
-    todo_cells,
-)
+from pia.experiments.runner import CellFailed, execute_cell
+from pia.experiments.schedule import run_cells
 
 
 def _ray():
@@ -61,58 +55,31 @@ def run_ray(
     """Run the cells that are not done on a Ray cluster; the same return value as
     `runner.run_sequential`."""
     ray = connect(address)
-    remote = ray.remote(max_calls=1)(_call)
-    todo = {c.id: c for c in todo_cells(plan, log)}
-    done_ids = {c.id for c in plan.cells if cell_state(c) == DONE}
-    done_now: list[str] = []
-    failed: dict[str, str] = {}
-    blocked: dict[str, list[str]] = {}
-    tries: dict[str, int] = {}
-    pending: dict = {}  # ObjectRef -> cell id
-    elsewhere = {c.id for c in plan.cells} - set(todo)  # done, or run by another process
+    return run_cells(plan, _RayLauncher(ray, execute, log), attempts=attempts, log=log)
 
-    def submit(cell: Cell) -> None:
-        tries[cell.id] = tries.get(cell.id, 0) + 1
+
+class _RayLauncher:
+    """One Ray task per attempt, with the cell's resource request; Ray queues them."""
+
+    where = "on a worker"
+
+    def __init__(self, ray, execute: Callable[[Cell, int], dict], log: Callable[[str], None]):
+        self.ray, self.execute, self.log = ray, execute, log
+        self.remote = ray.remote(max_calls=1)(_call)
+        self.pending: dict = {}  # ObjectRef -> cell id
+
+    def start(self, cell: Cell, attempt: int) -> None:
         res = {k: v for k, v in cell.resources.items() if v}
-        ref = remote.options(**res, max_retries=0).remote(execute, cell, tries[cell.id])
-        pending[ref] = cell.id
-        log(f"{cell.id}: submitted (attempt {tries[cell.id]}, {res or 'default resources'})")
+        ref = self.remote.options(**res, max_retries=0).remote(self.execute, cell, attempt)
+        self.pending[ref] = cell.id
+        self.log(f"{cell.id}: submitted (attempt {attempt}, {res or 'default resources'})")
 
-    def ready(cell: Cell) -> bool:
-        """Its dataset cells done, and the cells whose stage B it takes settled (done,
-        failed, blocked, or run elsewhere): without them it pretrains itself."""
-        settled = done_ids | set(failed) | set(blocked) | elsewhere
-        return all(n in done_ids for n in cell.needs) and all(a in settled for a in cell.after)
-
-    waiting = list(todo.values())
-    while waiting or pending:
-        for cell in [c for c in waiting if ready(c)]:
-            waiting.remove(cell)
-            submit(cell)
-        for cell in [c for c in waiting if blocked_by(c, set(failed))]:
-            waiting.remove(cell)
-            blocked[cell.id] = blocked_by(cell, set(failed))
-            log(f"{cell.id}: skipped, needs failed {blocked[cell.id]}")
-        if not pending:
-            if waiting:  # needs that are neither done nor pending: never in this plan
-                for cell in waiting:
-                    blocked[cell.id] = [n for n in cell.needs if n not in done_ids]
-                break
-            continue
-        (ref,), _ = ray.wait(list(pending), num_returns=1)
-        cid = pending.pop(ref)
+    def wait(self) -> tuple[str, dict | None, str | None]:
+        (ref,), _ = self.ray.wait(list(self.pending), num_returns=1)
+        cid = self.pending.pop(ref)
         try:
-            record = ray.get(ref)
+            return cid, self.ray.get(ref), None
         except Exception as err:  # the command's CellFailed, or the worker died
             cause = getattr(err, "cause", None)
             text = str(cause if isinstance(cause, CellFailed) else err).strip()
-            log(f"{cid}: failed on a worker (attempt {tries[cid]}): {text.splitlines()[0]}")
-            if tries[cid] < attempts:
-                submit(todo[cid])
-            else:
-                failed[cid] = text
-            continue
-        done_ids.add(cid)
-        done_now.append(cid)
-        log(f"{cid}: done in {record['wall_s']:.0f} s on {record.get('host', '?')}")
-    return {"done": done_now, "failed": failed, "blocked": blocked}
+            return cid, None, text or type(err).__name__
