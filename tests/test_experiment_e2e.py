@@ -32,6 +32,16 @@ def _episodes(root: Path) -> dict[str, str]:
             for p in sorted(root.glob("cells/*/seed-*/episodes/finetune-*.json"))}  # fmt: skip
 
 
+def assert_same_results(root: Path, sequential: Path) -> None:
+    """The tables rebuilt from `root`'s cells equal the sequential run's, seed for seed, and
+    so does every finetuning episode summary."""
+    assert cli.main(["experiment", "tiny", "--root", str(root), "--report-only",
+                     "--no-plots"]) == 0  # fmt: skip
+    assert _per_seed(root) == _per_seed(sequential)
+    ours, theirs = _episodes(root), _episodes(sequential)
+    assert ours.keys() == theirs.keys() and ours == theirs  # every episode, exactly
+
+
 @pytest.fixture(scope="module")
 def sequential(tmp_path_factory):
     root = tmp_path_factory.mktemp("seq") / "root"
@@ -104,11 +114,7 @@ def test_ray_executor_equals_sequential_and_reruns_a_failed_cell(sequential, tmp
     assert not result["failed"] and len(result["done"]) == 6  # and rerun, not dropped
     record = json.loads((root / failed_id / "cell.json").read_text())
     assert record["attempts"] == 2
-    assert cli.main(["experiment", "tiny", "--root", str(root), "--report-only",
-                     "--no-plots"]) == 0  # fmt: skip
-    assert _per_seed(root) == _per_seed(sequential)
-    ours, theirs = _episodes(root), _episodes(sequential)
-    assert ours.keys() == theirs.keys() and ours == theirs  # every episode, exactly
+    assert_same_results(root, sequential)
 
 
 def test_local_executor_equals_sequential_and_reruns_a_failed_cell(sequential, tmp_path):
@@ -127,11 +133,7 @@ def test_local_executor_equals_sequential_and_reruns_a_failed_cell(sequential, t
     assert not result["failed"] and len(result["done"]) == 6  # and rerun, not dropped
     assert json.loads((root / failed_id / "cell.json").read_text())["attempts"] == 2
     assert "injected worker failure" in (root / failed_id / "cell.log").read_text()
-    assert cli.main(["experiment", "tiny", "--root", str(root), "--report-only",
-                     "--no-plots"]) == 0  # fmt: skip
-    assert _per_seed(root) == _per_seed(sequential)
-    ours, theirs = _episodes(root), _episodes(sequential)
-    assert ours.keys() == theirs.keys() and ours == theirs  # every episode, exactly
+    assert_same_results(root, sequential)
 
 
 def test_local_executor_reports_a_dead_process_and_refuses_impossible_jobs(tmp_path, capsys):
