@@ -7,13 +7,18 @@ bits with its threading, so a cell is the same for the same seed only under the 
 settings (reference/porting.md, "Across CPUs"). Each process runs `execute_cell` (the
 sequential executor's body: the same state files in the cell's run directory) with its
 output in RUN/cell.log, so the terminal shows the scheduler's lines only. A process that
-raises or dies (killed, out of memory) is a failed attempt, reported and tried again.
+raises or dies (killed, out of memory) is a failed attempt, reported and tried again. When
+the scheduler itself stops (Ctrl-C, SIGTERM, an error, or killed outright) its cells' processes
+end with it, so no cell goes on unseen; rerunning the command resumes them.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
+import threading
+import time
 import traceback
 from collections.abc import Callable
 from multiprocessing.connection import wait as wait_any
@@ -50,10 +55,23 @@ def check_jobs(jobs: int) -> int:
     return jobs or cpus
 
 
+ORPHAN_POLL_S = 1.0
+"""How often a cell's process checks that its scheduler is still alive."""
+
+
+def _exit_when_orphaned(parent: int) -> None:
+    """End this process once its parent is gone (the scheduler killed with SIGKILL, which
+    leaves it no chance to stop its cells): the cell's state on disk resumes on a rerun."""
+    while os.getppid() == parent:
+        time.sleep(ORPHAN_POLL_S)
+    os._exit(1)
+
+
 def _child(execute: Callable[[Cell, int], dict], cell: Cell, attempt: int, cpu, conn) -> None:
     """A cell's process: pinned, output to RUN/cell.log, the outcome sent back on `conn`."""
     import sys
 
+    threading.Thread(target=_exit_when_orphaned, args=(os.getppid(),), daemon=True).start()
     if cpu is not None and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {cpu})
     cell.run_dir.mkdir(parents=True, exist_ok=True)
@@ -100,6 +118,21 @@ class _LocalLauncher:
         self.log(f"{cell.id}: started (attempt {attempt}) on CPU {cpu}; "
                  f"log {cell.run_dir / 'cell.log'}")  # fmt: skip
 
+    def stop_all(self) -> list[str]:
+        """End every running cell's process (SIGTERM, then SIGKILL after 10 s); their ids."""
+        stopped = []
+        for cid, proc, _conn, _cpu in self.running.values():
+            proc.terminate()
+            stopped.append(cid)
+        for _cid, proc, conn, _cpu in self.running.values():
+            proc.join(timeout=10)
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
+            conn.close()
+        self.running.clear()
+        return stopped
+
     def wait(self) -> tuple[str, dict | None, str | None]:
         (sentinel, *_) = wait_any(list(self.running))
         cid, proc, conn, cpu = self.running.pop(sentinel)
@@ -133,4 +166,31 @@ def run_local(
     if not hasattr(os, "sched_setaffinity"):
         cpus = [None] * n
     launcher = _LocalLauncher(execute, cpus, log)
-    return run_cells(plan, launcher, attempts=attempts, slots=n, log=log)
+    with _sigterm_as_exit():
+        try:
+            return run_cells(plan, launcher, attempts=attempts, slots=n, log=log)
+        finally:
+            stopped = launcher.stop_all()
+            if stopped:
+                log(f"stopped {len(stopped)} running cell(s): {', '.join(stopped)}; "
+                    "rerun the command to resume them")  # fmt: skip
+
+
+class _sigterm_as_exit:
+    """SIGTERM raises SystemExit(143) while the scheduler runs, so its `finally` stops the
+    cells' processes (Python's default SIGTERM ends the process without running it)."""
+
+    def __enter__(self):
+        self.saved = None
+        if threading.current_thread() is threading.main_thread():
+            self.saved = signal.signal(signal.SIGTERM, self._raise)
+        return self
+
+    @staticmethod
+    def _raise(signum, frame):
+        raise SystemExit(128 + signum)
+
+    def __exit__(self, *exc):
+        if self.saved is not None:
+            signal.signal(signal.SIGTERM, self.saved)
+        return False
