@@ -624,18 +624,21 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
                               num_samples=256, discount=0.97, steps=30000),
         iql=IQLMethodConfig(gamma=0.97, steps=30000),
     )  # fmt: skip
+    # `default`'s recipe (issue 14's: SAC + driver data, Table 18's gamma, MPPI near the
+    # prior) on twice the tracks, 1.5x the updates and 12 episodes
     mini = RunConfig(
         name="mini",
         buffer=BufferConfig(
             sim_tracks=tuple(train_tracks[:2]),
             ode_tracks=(oval, test),
-            generator="sac",
+            generator="sac+driver",
             sac_steps=40000,
+            episodes=32,
             num_envs=16,
             max_episode_steps=1500,
         ),
         agent=AgentConfig(preset="tiny", batch_size=256, num_samples=256, iterations=4,
-                          discount=0.97),
+                          discount=0.992, prior_mean=True, max_std=0.1),
         pretrain=PretrainConfig(steps=45000, checkpoint_every=1500, log_every=500),
         finetune=FinetuneConfig(track=oval, episodes=12, max_episode_steps=2500,
                                 updates_per_step=0.5),
