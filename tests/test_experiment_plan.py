@@ -73,16 +73,15 @@ def test_unavailable_rows_stop_before_any_work_or_are_left_out(tmp_path):
                              ("ODE D only", "--buffer.ode_signal", "dynamics")):  # fmt: skip
         ablated = plan.run_cells(row, "sequoia")[0].argv
         assert ablated[ablated.index(flag) + 1] == value
-    with pytest.raises(MethodUnavailable, match="SCRATCH.*--pretrain.steps 0"):
-        make_plan(EXPERIMENTS["synthetic"], tmp_path)
-    synthetic = make_plan(EXPERIMENTS["synthetic"], tmp_path, seeds=1, skip_unavailable=True)
-    assert "SCRATCH" not in {r.label for r in synthetic.rows}
-    assert sum("left out" in n for n in synthetic.notes) == 1
+    # Table 9's SCRATCH runs since `--method tdmpc2-scratch`: every row of the table plans
+    synthetic = make_plan(EXPERIMENTS["synthetic"], tmp_path, seeds=1)
+    assert [r.label for r in synthetic.rows][0] == "SCRATCH" and len(synthetic.rows) == 5
+    assert not any("left out" in n for n in synthetic.notes)
     with pytest.raises(MethodUnavailable, match="SAC \\+ ODE.*warm start"):
         make_plan(EXPERIMENTS["sac-ode"], tmp_path)
     sac_ode = make_plan(EXPERIMENTS["sac-ode"], tmp_path, seeds=1, skip_unavailable=True)
     assert [r.label for r in sac_ode.rows] == ["SAC scratch"]  # the warm-started row is left out
-    code = cli.main(["experiment", "synthetic", "--root", str(tmp_path / "r")])
+    code = cli.main(["experiment", "sac-ode", "--root", str(tmp_path / "r")])
     assert code == 2 and not (tmp_path / "r").exists()
 
 

@@ -149,9 +149,8 @@ EXPERIMENTS: dict[str, Experiment] = {
                    summaries=_SUMMARIES),
         _scaling(),
         Experiment("synthetic", "Table 9 (F.3): synthetic-only pretraining", (
-            Row("SCRATCH", "pia", Data(sim="", ode=""), paper=("Table 9", "SCRATCH"),
-                unavailable="no pretraining needs --pretrain.steps 0 and an empty buffer, "
-                            "which the pipeline refuses today"),
+            Row("SCRATCH", "tdmpc2-scratch", Data(sim="", ode=""),
+                paper=("Table 9", "SCRATCH")),
             Row("ODE ONLY", "pia", Data(sim="", ode="9T+Test"), paper=("Table 9", "ODE ONLY")),
             replace(_row("pia-ac", "Table 9", model="AC ONLY"), label="AC ONLY"),
             Row("LOW AC", "pia", Data(sim="1T"), paper=("Table 9", "LOW AC")),

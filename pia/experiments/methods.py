@@ -34,6 +34,7 @@ METHODS: dict[str, Method] = {
     "fowm": Method("FOWM", "FOWM", "sim", baseline=True),
     "iql": Method("IQL", "IQL", "sim", baseline=True),
     "sac": Method("SAC scratch", "SAC", "none", baseline=True),
+    "tdmpc2-scratch": Method("TD-MPC2 scratch", "SCRATCH", "none", baseline=True),
 }
 """Every method an experiment may name (the paper's Tables 1, 2, 7)."""
 

@@ -34,6 +34,7 @@ from pia.experiments.methods import MethodUnavailable, method_command
 from pia.pipeline.buffer import dataset_names
 from pia.pipeline.config import MAX_SEED
 from pia.pipeline.fingerprint import digest
+from pia.pipeline.methods import needs_buffer
 
 
 @dataclass(frozen=True)
@@ -325,7 +326,7 @@ def make_plan(
                 full += ["--run-dir", str(root / cid), "--seed", str(seed)]
                 plan_ids.add(cid)
                 after: tuple[str, ...] = ()
-                if row.method != "sac":  # stage B is the same for every task with these slots
+                if needs_buffer(row.method):  # stage B is the same for every task with these slots
                     data_tracks = frozenset(t for _, t, _, _ in specs)
                     method = flag_value(full, "--method", "pia")
                     key = (method, pretraining_argv(full), data_tracks | {task.track})

@@ -402,8 +402,9 @@ class RunConfig:
     """Seed of every random stream (generation, sampling, agent, environment), 0..MAX_SEED."""
     method: str = param("pia", choices=METHODS)
     """Table 7's row to run: 'pia' (PIA-MBRL-ODE), 'pia-ac' (PIA-MBRL-AC: without ODE
-    datasets), 'fowm', 'iql' (offline only) or 'sac' (from scratch, online);
-    reference/pipeline.md, Methods. One run directory holds every method of one experiment."""
+    datasets), 'fowm', 'iql' (offline only), 'sac' (from scratch, online) or
+    'tdmpc2-scratch' (Table 9's SCRATCH: TD-MPC2 online only); reference/pipeline.md,
+    Methods. One run directory holds every method of one experiment."""
     buffer: BufferConfig = field(default_factory=BufferConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
@@ -426,7 +427,7 @@ class RunConfig:
             where = f"--fowm.preset {self.fowm.preset!r}"
         for section in ("buffer", "finetune"):
             steps = getattr(self, section).max_episode_steps
-            if steps < horizon and self.method in ("pia", "pia-ac", "fowm"):
+            if steps < horizon and self.method in ("pia", "pia-ac", "fowm", "tdmpc2-scratch"):
                 raise ValueError(
                     f"{flag(section, 'max_episode_steps')} {steps} is shorter than the planning "
                     f"horizon {horizon} of {where}: no training sequence would fit in an episode"

@@ -149,8 +149,9 @@ def _episode_path(run: RunDir, k: int) -> Path:
 
 def finetune(run: RunDir, cfg: RunConfig) -> dict:
     """Online episodes with train-after-collect and 50/50 batches (Algorithm 1 part C), for
-    the method's planning agent."""
-    from pia.pipeline.methods import planner_agent
+    the method's planning agent; a method without offline data (TD-MPC2 scratch) learns
+    from online batches alone."""
+    from pia.pipeline.methods import needs_buffer, planner_agent
     from pia.store import BalancedSampler, Dataset
 
     planner = planner_agent(cfg)
@@ -177,8 +178,10 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
         raise ValueError(f"finetune.track {f.track!r} is not in the experiment's tracks {vocab}")
     track_id = vocab.index(f.track)
     source_id = SOURCES.index(source_name(cfg))
-    datasets = open_offline(run, cfg.seed, offline_sources(cfg))
-    offline = sequence_sampler(datasets, cfg, tcfg.horizon)
+    offline = None
+    if needs_buffer(cfg.method):
+        datasets = open_offline(run, cfg.seed, offline_sources(cfg))
+        offline = sequence_sampler(datasets, cfg, tcfg.horizon)
     probes = build_probes(cfg, offline) if planner.probes else {}
     env = make_env(cfg)
     writer = _online_writer(run, cfg, env.core.dynamics.params_digest(), planner.name)
@@ -213,7 +216,11 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
                 online_ds = Dataset.open(online_path)
                 n_steps = online_ds.episode(k)["action"].shape[0]
                 online = sequence_sampler([online_ds], cfg, tcfg.horizon)
-                mixed = BalancedSampler(offline, online, fraction=1.0 - f.online_fraction)
+                mixed = (
+                    online
+                    if offline is None
+                    else BalancedSampler(offline, online, fraction=1.0 - f.online_fraction)
+                )
                 info = {}
                 for _ in range(math.ceil(n_steps * f.updates_per_step)):
                     batch = mixed.sample(rng, tcfg.batch_size)

@@ -13,8 +13,12 @@ from dataclasses import dataclass
 
 from pia.pipeline.checks import flag, param, validate
 
-METHODS = ("pia", "pia-ac", "fowm", "iql", "sac")
-"""Table 7's rows: PIA-MBRL-ODE ('pia'), PIA-MBRL-AC ('pia-ac'), FOWM, IQL, SAC scratch."""
+METHODS = ("pia", "pia-ac", "fowm", "iql", "sac", "tdmpc2-scratch")
+"""Table 7's rows: PIA-MBRL-ODE ('pia'), PIA-MBRL-AC ('pia-ac'), FOWM, IQL, SAC scratch; and
+Table 9's SCRATCH, TD-MPC2 trained entirely online ('tdmpc2-scratch', Section 4.2)."""
+
+NO_OFFLINE_DATA = ("sac", "tdmpc2-scratch")
+"""Methods that read no offline data: B_offline is neither built nor opened for them."""
 
 TARGET_ONLY = ("pia-ac", "fowm", "iql")
 """Methods trained on the target-simulator (the paper's AC) datasets alone: ODE datasets of

@@ -7,6 +7,7 @@
 | `fowm` | FOWM | FOWM (pia.fowm) on the target-simulator datasets | the same |
 | `iql` | IQL | IQL (pia.iql) on the target-simulator datasets | none: evaluation episodes |
 | `sac` | SAC scratch | none | SAC (pia.sac) from scratch |
+| `tdmpc2-scratch` | SCRATCH (Table 9) | none: initial agent saved | finetuning, online batches |
 
 Every method uses the experiment's buffer (the same dataset files, selected by source id),
 the same held-out task, episode cap and starts (`finetune.episode_seed`). TD-MPC2, FOWM and
@@ -31,6 +32,7 @@ LABELS = {
     "fowm": "FOWM",
     "pia-ac": "PIA-MBRL-AC",
     "pia": "PIA-MBRL-ODE",
+    "tdmpc2-scratch": "TD-MPC2 scratch",
 }
 """Row names, in Table 7's order (top to bottom)."""
 
@@ -65,10 +67,12 @@ def agent_adapter(cfg: RunConfig) -> AgentAdapter:
     from pia.pipeline.buffer import SOURCES, track_vocab
 
     slots = {"num_tracks": len(track_vocab(cfg)), "num_sources": len(SOURCES)}
-    if cfg.method in ("pia", "pia-ac"):
+    if cfg.method in ("pia", "pia-ac", "tdmpc2-scratch"):
         from pia.tdmpc2 import agent
 
         tcfg = cfg.agent.tdmpc2(**slots)
+        if cfg.method == "tdmpc2-scratch":  # no offline updates; no offline states to probe
+            return AgentAdapter("tdmpc2", agent, tcfg, 0, "sequence", False)
         return AgentAdapter("tdmpc2", agent, tcfg, cfg.pretrain.steps, "sequence", True)
     if cfg.method == "fowm":
         from pia.fowm import agent
@@ -90,7 +94,7 @@ def planner_agent(cfg: RunConfig) -> AgentAdapter:
 
 
 def is_planner(method: str) -> bool:
-    return method in ("pia", "pia-ac", "fowm")
+    return method in ("pia", "pia-ac", "fowm", "tdmpc2-scratch")
 
 
 def pretrain_stage(run: RunDir, cfg: RunConfig, reuse: str | None = None) -> dict:
@@ -100,6 +104,10 @@ def pretrain_stage(run: RunDir, cfg: RunConfig, reuse: str | None = None) -> dic
     run = run.for_method(cfg.method)
     if cfg.method == "sac":
         return {"skipped": "SAC scratch has no offline phase (Table 7: trained from scratch)"}
+    if cfg.method == "tdmpc2-scratch":
+        from pia.pipeline.pretrain import initial_checkpoint
+
+        return initial_checkpoint(run, cfg)
     from pia.pipeline.pretrain import pretrain
 
     if reuse:
@@ -128,8 +136,10 @@ def finetune_stage(run: RunDir, cfg: RunConfig) -> dict:
 
 
 def needs_buffer(method: str) -> bool:
-    """Whether the method reads B_offline (every method but SAC scratch)."""
-    return method != "sac"
+    """Whether the method reads B_offline (every method but SAC and TD-MPC2 scratch)."""
+    from pia.pipeline.method_config import NO_OFFLINE_DATA
+
+    return method not in NO_OFFLINE_DATA
 
 
 def stage_c_episodes(run: RunDir, method: str) -> list[dict]:

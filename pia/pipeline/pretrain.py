@@ -70,10 +70,13 @@ def sequence_sampler(datasets, cfg: RunConfig, horizon: int):
 
 def provenance(run: RunDir, cfg: RunConfig) -> dict:
     """What a checkpoint records of its inputs: the run config's and B_offline's digests
-    and the track vocabulary (one-hot slots); `check_provenance` compares them on resume."""
+    (the latter only for a method that reads B_offline) and the track vocabulary (one-hot
+    slots); `check_provenance` compares them on resume."""
+    from pia.pipeline.methods import needs_buffer
+
     return {
         "config_sha256": config_digest(cfg),
-        "buffer_sha256": buffer_digest(run),
+        **({"buffer_sha256": buffer_digest(run)} if needs_buffer(cfg.method) else {}),
         "track_vocab": track_vocab(cfg),
     }
 
@@ -93,7 +96,9 @@ def check_provenance(path, meta: dict, run: RunDir, cfg: RunConfig, keys: tuple)
     now = {"track_vocab": vocab}
     if "config_sha256" in keys:
         now["config_sha256"] = config_digest(cfg)
-    if "buffer_sha256" in keys:
+    from pia.pipeline.methods import needs_buffer
+
+    if "buffer_sha256" in keys and needs_buffer(cfg.method):
         now["buffer_sha256"] = buffer_digest(run)
     what = {
         "config_sha256": "run configuration",
@@ -101,7 +106,7 @@ def check_provenance(path, meta: dict, run: RunDir, cfg: RunConfig, keys: tuple)
         "track_vocab": "track vocabulary",
     }
     for key, name in what.items():
-        if key in keys and key in meta and meta[key] != now[key]:
+        if key in keys and key in meta and key in now and meta[key] != now[key]:
             raise ValueError(
                 f"checkpoint {path} was made with another {name} than this run's "
                 f"({meta[key]!r} there, {now[key]!r} here): use a new --run-dir, or the "
@@ -241,6 +246,24 @@ def pretrain(run: RunDir, cfg: RunConfig) -> dict:
                 stage.save(state, rng)
     stage.save(state, rng, final=True)
     return {"steps": n_pre, "wall_s": time.perf_counter() - t0}
+
+
+def initial_checkpoint(run: RunDir, cfg: RunConfig) -> dict:
+    """Stage B of TD-MPC2 scratch (Table 9's SCRATCH, Section 4.2's TD-MPC2-scratch): no
+    offline data and no update. The agent as pretraining would start it (`init(PRNGKey(seed))`)
+    is saved as the 'pretrained' checkpoint finetuning starts from, so stage C is the same
+    code for every planner."""
+    from pia.pipeline.methods import agent_adapter
+
+    final = run.checkpoints / "pretrained"
+    if final.with_suffix(".json").exists():
+        return {"resumed": "done", "steps": 0}
+    planner = agent_adapter(cfg)
+    state = planner.module.init(jax.random.PRNGKey(cfg.seed), planner.config, OBS_DIM, ACT_DIM)
+    write_json_atomic(run.stage_root / "agent.json", planner.config.to_dict())
+    planner.module.save(final, state, planner.config, {"stage": "pretrained",
+                                                        **provenance(run, cfg)})  # fmt: skip
+    return {"steps": 0, "initialised": str(final)}
 
 
 def namespaced(prefix: str, info: dict) -> dict:
