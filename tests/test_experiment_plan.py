@@ -59,7 +59,7 @@ def test_rows_share_datasets_and_identical_rows_share_cells(tmp_path):
     assert quarter.id != pia.id and any(a.endswith(":0.25") for a in quarter.argv)
 
 
-def test_unavailable_rows_stop_before_any_work_or_are_left_out(tmp_path):
+def test_unavailable_rows_stop_before_any_work_or_are_left_out(tmp_path, monkeypatch):
     # every rq1 method runs since `--method` landed (issue 15)
     rq1 = make_plan(EXPERIMENTS["rq1"], tmp_path, seeds=1)
     used = {c.argv[c.argv.index("--method") + 1] for c in rq1.cells if "--method" in c.argv}
@@ -77,10 +77,17 @@ def test_unavailable_rows_stop_before_any_work_or_are_left_out(tmp_path):
     synthetic = make_plan(EXPERIMENTS["synthetic"], tmp_path, seeds=1)
     assert [r.label for r in synthetic.rows][0] == "SCRATCH" and len(synthetic.rows) == 5
     assert not any("left out" in n for n in synthetic.notes)
-    with pytest.raises(MethodUnavailable, match="SAC \\+ ODE.*warm start"):
-        make_plan(EXPERIMENTS["sac-ode"], tmp_path)
-    sac_ode = make_plan(EXPERIMENTS["sac-ode"], tmp_path, seeds=1, skip_unavailable=True)
-    assert [r.label for r in sac_ode.rows] == ["SAC scratch"]  # the warm-started row is left out
+    # every row of every table runs now; a row marked unavailable still stops before work
+    assert not [r.label for e in EXPERIMENTS.values() for r in e.rows if r.unavailable]
+    sac_ode = EXPERIMENTS["sac-ode"]
+    gone = replace(sac_ode.rows[1], unavailable="not in this build")
+    exp = replace(sac_ode, rows=(sac_ode.rows[0], gone))
+    with pytest.raises(MethodUnavailable, match="SAC \\+ ODE.*not in this build"):
+        make_plan(exp, tmp_path)
+    left = make_plan(exp, tmp_path, seeds=1, skip_unavailable=True)
+    assert [r.label for r in left.rows] == ["SAC scratch"]  # the unavailable row left out
+    assert sum("left out" in n for n in left.notes) == 1
+    monkeypatch.setitem(EXPERIMENTS, "sac-ode", exp)
     code = cli.main(["experiment", "sac-ode", "--root", str(tmp_path / "r")])
     assert code == 2 and not (tmp_path / "r").exists()
 
@@ -88,9 +95,7 @@ def test_unavailable_rows_stop_before_any_work_or_are_left_out(tmp_path):
 def test_every_experiment_plans(tmp_path, monkeypatch):
     monkeypatch.delenv("PIA_TRACKS_DIR", raising=False)
     for name, exp in EXPERIMENTS.items():
-        if name == "sac-ode":
-            continue
-        plan = make_plan(exp, tmp_path, seeds=1, skip_unavailable=True)
+        plan = make_plan(exp, tmp_path, seeds=1)
         assert plan.cells, name
     rq1 = make_plan(EXPERIMENTS["rq1"], tmp_path, seeds=1, skip_unavailable=True)
     assert [t.name for t in rq1.tasks] == ["oval", "redwood", "sequoia"]

@@ -101,7 +101,11 @@ BAD = [
     ("--finetune.eval_episodes", ["0"], ">= 1"),
     ("--finetune.start", ["pits"], "choose one of"),
     ("--finetune.actor", ["mppi"], "choose one of"),
-    ("--method", ["dqn"], "choose one of ['pia', 'pia-ac', 'fowm', 'iql', 'sac', 'tdmpc2-scratch']"),
+    (
+        "--method",
+        ["dqn"],
+        "choose one of ['pia', 'pia-ac', 'fowm', 'iql', 'sac', 'tdmpc2-scratch', 'sac-ode']",
+    ),
     ("--fowm.preset", ["huge"], "choose one of ['default', 'paper', 'tiny']"),
     ("--fowm.mlp_dim", ["0"], ">= 1"),
     ("--fowm.enc_dim", ["0"], ">= 1"),

@@ -162,7 +162,8 @@ def test_each_method_opens_the_datasets_of_its_sources(smoke_buffer):
 
     run = RunDir(smoke_buffer)
     for method, sources in (("pia", ["ode", "target"]), ("pia-ac", ["target"]),
-                            ("fowm", ["target"]), ("iql", ["target"])):  # fmt: skip
+                            ("fowm", ["target"]), ("iql", ["target"]),
+                            ("sac-ode", ["ode"])):  # fmt: skip
         cfg = dataclasses.replace(_smoke(), method=method)
         opened = open_offline(run, cfg.seed, offline_sources(cfg))
         assert sorted(d.meta.source_id for d in opened) == sources, method

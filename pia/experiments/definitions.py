@@ -96,7 +96,8 @@ class Experiment:
 
 def _row(method: str, table: str = "Table 7", **kw) -> Row:
     m = METHODS[method]
-    data = {"sim+ode": Data(), "sim": Data(ode=""), "none": Data(sim="", ode="")}[m.data]
+    data = {"sim+ode": Data(), "sim": Data(ode=""), "ode": Data(sim=""),
+            "none": Data(sim="", ode="")}[m.data]  # fmt: skip
     return Row(m.label, method, kw.pop("data", data), paper=(table, kw.pop("model", m.label)), **kw)
 
 
@@ -177,9 +178,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         ), (_SIL,)),
         Experiment("sac-ode", "Table 13 (F.8): SAC scratch vs SAC + 50k ODE warm-start", (
             _row("sac", "Table 13"),
-            Row("SAC + ODE", "sac", Data(sim="", ode="Test"), paper=("Table 13", "SAC + ODE"),
-                unavailable="SAC's offline warm start on ODE data before online SAC is no "
-                            "option of `cli.py run --method sac`"),
+            _row("sac-ode", "Table 13"),
         ), (_SIL,)),
         Experiment("grip", "issue 19 (beyond the paper): a grip-parameterised ODE family and "
                    "the identified ODE on the surfaces the nominal ODE does not cover", (

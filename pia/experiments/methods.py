@@ -23,7 +23,8 @@ class Method:
     short: str
     """Its column name in Tables 1 and 2."""
     data: str
-    """Offline data it pretrains on: 'sim+ode' (PIA-MBRL-ODE), 'sim' (AC data only), 'none'."""
+    """Offline data it pretrains on: 'sim+ode' (PIA-MBRL-ODE), 'sim' (AC data only), 'ode'
+    (ODE data only: SAC + ODE's warm start), 'none'."""
     baseline: bool
     """Selected by `cli.py run --method NAME` (not there yet) rather than by the data."""
 
@@ -35,6 +36,7 @@ METHODS: dict[str, Method] = {
     "iql": Method("IQL", "IQL", "sim", baseline=True),
     "sac": Method("SAC scratch", "SAC", "none", baseline=True),
     "tdmpc2-scratch": Method("TD-MPC2 scratch", "SCRATCH", "none", baseline=True),
+    "sac-ode": Method("SAC + ODE", "SAC+ODE", "ode", baseline=True),
 }
 """Every method an experiment may name (the paper's Tables 1, 2, 7)."""
 

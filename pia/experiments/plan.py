@@ -326,7 +326,9 @@ def make_plan(
                 full += ["--run-dir", str(root / cid), "--seed", str(seed)]
                 plan_ids.add(cid)
                 after: tuple[str, ...] = ()
-                if needs_buffer(row.method):  # stage B is the same for every task with these slots
+                # stage B is the same for every task with these slots (SAC + ODE's warm start
+                # is not a pretrained checkpoint `--reuse-pretrained` adopts: each cell has its own)
+                if needs_buffer(row.method) and row.method != "sac-ode":
                     data_tracks = frozenset(t for _, t, _, _ in specs)
                     method = flag_value(full, "--method", "pia")
                     key = (method, pretraining_argv(full), data_tracks | {task.track})

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pia.env.actions import ACTION_SEMANTICS
-from pia.pipeline.config import TARGET_ONLY, BufferConfig, RunConfig, parse_dataset
+from pia.pipeline.config import ODE_ONLY, TARGET_ONLY, BufferConfig, RunConfig, parse_dataset
 from pia.pipeline.fingerprint import dataset_record, describe_change, digest
 from pia.pipeline.rundir import RunDir, config_digest, write_json_atomic
 from pia.progress import Progress
@@ -214,7 +214,10 @@ def obs_masks(cfg: RunConfig) -> dict[str, np.ndarray]:
 
 def offline_sources(cfg: RunConfig) -> tuple[str, ...]:
     """The source ids of B_offline that `cfg.method` trains on: the target simulator alone
-    for `TARGET_ONLY` methods (the paper's "AC datasets"), else both."""
+    for `TARGET_ONLY` methods (the paper's "AC datasets"), the ODE alone for `ODE_ONLY` ones
+    (SAC + ODE's warm start), else both."""
+    if cfg.method in ODE_ONLY:
+        return ("ode",)
     return ("target",) if cfg.method in TARGET_ONLY else SOURCES
 
 

@@ -22,6 +22,7 @@ from pia.env.config import EnvConfig
 from pia.pipeline.checks import flag, param, validate
 from pia.pipeline.method_config import (
     METHODS,
+    ODE_ONLY,
     TARGET_ONLY,
     FOWMMethodConfig,
     IQLMethodConfig,
@@ -402,8 +403,9 @@ class RunConfig:
     """Seed of every random stream (generation, sampling, agent, environment), 0..MAX_SEED."""
     method: str = param("pia", choices=METHODS)
     """Table 7's row to run: 'pia' (PIA-MBRL-ODE), 'pia-ac' (PIA-MBRL-AC: without ODE
-    datasets), 'fowm', 'iql' (offline only), 'sac' (from scratch, online) or
-    'tdmpc2-scratch' (Table 9's SCRATCH: TD-MPC2 online only); reference/pipeline.md,
+    datasets), 'fowm', 'iql' (offline only), 'sac' (from scratch, online),
+    'tdmpc2-scratch' (Table 9's SCRATCH: TD-MPC2 online only) or 'sac-ode' (Table 13's SAC +
+    ODE: SAC warm-started on the ODE datasets, then online); reference/pipeline.md,
     Methods. One run directory holds every method of one experiment."""
     buffer: BufferConfig = field(default_factory=BufferConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
@@ -444,6 +446,11 @@ class RunConfig:
             raise ValueError(
                 f"--method {self.method} trains on the target-simulator datasets alone, and "
                 "this configuration has none: set --buffer.sim_tracks (or --buffer.datasets)"
+            )
+        if self.method in ODE_ONLY and not (b.ode_tracks or b.datasets):
+            raise ValueError(
+                f"--method {self.method} warm-starts on the ODE datasets, and this "
+                "configuration has none: set --buffer.ode_tracks (or --buffer.datasets)"
             )
 
     def finetune_env(self) -> EnvConfig:
@@ -491,6 +498,7 @@ class RunConfig:
 
 ADDED_FIELDS: dict[tuple[str, str], Any] = {
     ("finetune", "lr_scale"): 1.0,
+    ("sac", "warm_start_steps"): 50_000,
     ("buffer", "ode_grip_range"): [1.0, 1.0],
     ("buffer", "ode_signal"): "all",
     **{("agent", name): None for name in PRESET_FIELDS},
@@ -597,7 +605,7 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
                               batch_size=32, num_samples=32, num_elites=8, discount=0.97,
                               steps=40),
         iql=IQLMethodConfig(preset="tiny", batch_size=32, gamma=0.97, steps=100),
-        sac=SACMethodConfig(preset="tiny", batch_size=32, start_steps=50),
+        sac=SACMethodConfig(preset="tiny", batch_size=32, start_steps=50, warm_start_steps=100),
     )  # fmt: skip
     default = RunConfig(
         name="default",

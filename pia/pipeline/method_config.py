@@ -13,9 +13,13 @@ from dataclasses import dataclass
 
 from pia.pipeline.checks import flag, param, validate
 
-METHODS = ("pia", "pia-ac", "fowm", "iql", "sac", "tdmpc2-scratch")
-"""Table 7's rows: PIA-MBRL-ODE ('pia'), PIA-MBRL-AC ('pia-ac'), FOWM, IQL, SAC scratch; and
-Table 9's SCRATCH, TD-MPC2 trained entirely online ('tdmpc2-scratch', Section 4.2)."""
+METHODS = ("pia", "pia-ac", "fowm", "iql", "sac", "tdmpc2-scratch", "sac-ode")
+"""Table 7's rows: PIA-MBRL-ODE ('pia'), PIA-MBRL-AC ('pia-ac'), FOWM, IQL, SAC scratch; Table
+9's SCRATCH, TD-MPC2 trained entirely online ('tdmpc2-scratch', Section 4.2); and Table 13's
+SAC + ODE, SAC warm-started offline on the ODE datasets, then online SAC ('sac-ode', F.8)."""
+
+ODE_ONLY = ("sac-ode",)
+"""Methods whose offline phase reads the ODE datasets of B_offline alone."""
 
 NO_OFFLINE_DATA = ("sac", "tdmpc2-scratch")
 """Methods that read no offline data: B_offline is neither built nor opened for them."""
@@ -138,6 +142,9 @@ class SACMethodConfig:
     utd_ratio: float = param(1.0, lo=0)
     """Updates per collected transition, during the episode as pia.sac trains (Table 15:
     update interval 1)."""
+    warm_start_steps: int = param(50_000, lo=1)
+    """`--method sac-ode` only: SAC updates on the ODE datasets before online SAC (F.8:
+    "50,000 steps gradient updates on ODE data")."""
 
     def __post_init__(self) -> None:
         validate(self, "sac")

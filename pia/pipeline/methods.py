@@ -8,6 +8,7 @@
 | `iql` | IQL | IQL (pia.iql) on the target-simulator datasets | none: evaluation episodes |
 | `sac` | SAC scratch | none | SAC (pia.sac) from scratch |
 | `tdmpc2-scratch` | SCRATCH (Table 9) | none: initial agent saved | finetuning, online batches |
+| `sac-ode` | SAC + ODE (Table 13) | SAC updates on the ODE datasets | SAC online from it |
 
 Every method uses the experiment's buffer (the same dataset files, selected by source id),
 the same held-out task, episode cap and starts (`finetune.episode_seed`). TD-MPC2, FOWM and
@@ -33,6 +34,7 @@ LABELS = {
     "pia-ac": "PIA-MBRL-AC",
     "pia": "PIA-MBRL-ODE",
     "tdmpc2-scratch": "TD-MPC2 scratch",
+    "sac-ode": "SAC + ODE",
 }
 """Row names, in Table 7's order (top to bottom)."""
 
@@ -83,7 +85,10 @@ def agent_adapter(cfg: RunConfig) -> AgentAdapter:
         from pia.iql import agent
 
         return AgentAdapter("iql", agent, cfg.iql.config(), cfg.iql.steps, "transition", False)
-    raise ValueError(f"--method {cfg.method}: SAC scratch has no offline agent (no stage B)")
+    raise ValueError(
+        f"--method {cfg.method}: SAC has no offline agent of this kind (SAC "
+        "scratch has no stage B; SAC + ODE's is pia.pipeline.sac_stage.warm_start)"
+    )
 
 
 def planner_agent(cfg: RunConfig) -> AgentAdapter:
@@ -108,6 +113,10 @@ def pretrain_stage(run: RunDir, cfg: RunConfig, reuse: str | None = None) -> dic
         from pia.pipeline.pretrain import initial_checkpoint
 
         return initial_checkpoint(run, cfg)
+    if cfg.method == "sac-ode":
+        from pia.pipeline.sac_stage import warm_start
+
+        return warm_start(run, cfg)
     from pia.pipeline.pretrain import pretrain
 
     if reuse:

@@ -191,7 +191,8 @@ def report(run: RunDir, plots: bool = True, baselines: bool = True) -> dict:
     files = [md, path_csv, run.report / "methods.json"]
     # the plots follow the main method (PIA-MBRL-ODE when present; IQL's episodes are an
     # evaluation, not a learning curve, so it comes last)
-    order = [m for m in ("pia", "pia-ac", "fowm", "sac", "tdmpc2-scratch", "iql") if m in held]
+    order = [m for m in ("pia", "pia-ac", "fowm", "sac", "sac-ode", "tdmpc2-scratch", "iql")
+             if m in held]  # fmt: skip
     if plots:
         curves = {LABELS[m]: held[m] for m in order if m != "iql" or len(order) == 1}
         try:

@@ -1,4 +1,5 @@
-"""Stage C of `--method sac`: SAC from scratch on the held-out task (Table 7 "SAC scratch").
+"""Stage C of `--method sac`: SAC from scratch on the held-out task (Table 7 "SAC scratch");
+and both stages of `--method sac-ode` (Table 13 "SAC + ODE", F.8).
 
 No offline data and no pretraining. SAC (pia.sac, Table 15) trains online as pia.sac.train
 trains it: uniformly random actions for the first `start_steps` transitions, n-step
@@ -12,10 +13,21 @@ is written, then RUN/methods/sac/checkpoints/sac-latest (agent state, replay con
 generator state, step counters, `episodes_done`; pia.checkpoint). A crash inside an episode
 restarts that episode from the checkpoint before it, from the same start: no episode counts
 twice and none is lost.
+
+SAC + ODE (F.8: "a short offline warm-start stage consisting of 50,000 steps gradient
+updates on ODE data, and then ... the standard online SAC training procedure ... no simulator
+data is ever mixed into the online replay buffer"): stage B (`warm_start`) runs
+`sac.warm_start_steps` SAC updates from `init(PRNGKey(seed))` on n-step transitions of the
+ODE datasets of B_offline (pia.store.TransitionSampler with SAC's n_step and gamma), resumable
+at `pretrain.checkpoint_every`; stage C is the loop above from that agent with an empty
+replay. One choice the paper leaves open: the warm-started policy acts from the first step
+(no `start_steps` of uniform actions, which would discard the prior), and updates begin once
+the replay holds one batch.
 """
 
 from __future__ import annotations
 
+import json
 import time
 
 import jax
@@ -31,6 +43,7 @@ from pia.pipeline.rundir import RunDir, config_digest, write_json_atomic
 from pia.progress import Progress
 
 FORMAT = "pia.pipeline.sac/1"
+WARM_FORMAT = "pia.pipeline.sac_warm_start/1"
 
 
 class OnlineSAC:
@@ -50,13 +63,23 @@ class OnlineSAC:
         self.state = agent.init(jax.random.PRNGKey(cfg.seed), self.scfg, OBS_DIM, ACT_DIM)
         self.rng = np.random.default_rng(cfg.seed + 3)
         self.env_steps, self.update_debt, self.episodes_done = 0, 0.0, 0
+        self.warm = False  # a warm-started agent (sac-ode): acts at once, no uniform phase
+
+    def start_from(self, state) -> None:
+        """Begin from a warm-started agent (`warm_start`'s output) instead of the initial one."""
+        self.state, self.warm = state, True
+
+    @property
+    def _collecting(self) -> bool:
+        """Still in the uniform-action phase (no updates yet): scratch SAC's `start_steps`."""
+        return not self.warm and self.env_steps < self.scfg.start_steps
 
     def action(self, obs: np.ndarray) -> np.ndarray:
         """(1, A): uniform while fewer than start_steps transitions were collected, else a
         sample of the policy (pia.sac.train.Trainer._policy_action)."""
         from pia.sac import agent
 
-        if self.env_steps < self.scfg.start_steps:
+        if self._collecting:
             return self.rng.uniform(-1.0, 1.0, (1, ACT_DIM)).astype(np.float32)
         key, sub = jax.random.split(self.state.key)
         self.state = self.state._replace(key=key)
@@ -70,7 +93,8 @@ class OnlineSAC:
         self.replay.add(self.nstep.push(obs[None], action, np.array([reward]), next_obs[None],
                                         one & terminated, one & truncated))  # fmt: skip
         self.env_steps += 1
-        if self.env_steps < self.scfg.start_steps or len(self.replay) == 0:
+        least = self.scfg.batch_size if self.warm else 1
+        if self._collecting or len(self.replay) < least:
             return None
         self.update_debt += self.cfg.sac.utd_ratio / self.scfg.update_interval
         metrics = None
@@ -120,17 +144,94 @@ class OnlineSAC:
         self.rng.bit_generator.state = meta["numpy_rng"]
 
 
+def warm_start(run: RunDir, cfg: RunConfig) -> dict:
+    """Stage B of SAC + ODE: `sac.warm_start_steps` SAC updates on the ODE datasets of
+    B_offline, resumable; writes RUN/methods/sac-ode/checkpoints/warm-start."""
+    from pia.pipeline.buffer import obs_masks, offline_sources, open_offline
+    from pia.pipeline.pretrain import provenance, rng_from_state, rng_state
+    from pia.sac import agent
+    from pia.sac.agent import BATCH_KEYS, SACState
+    from pia.store import TransitionSampler
+
+    final, latest = run.checkpoints / "warm-start", run.checkpoints / "warm-start-latest"
+    n = cfg.sac.warm_start_steps
+    if final.with_suffix(".json").exists():
+        return {"resumed": "done", "steps": n}
+    scfg = cfg.sac.config()
+    datasets = open_offline(run, cfg.seed, offline_sources(cfg))
+    sampler = TransitionSampler(datasets, n_step=scfg.n_step, gamma=scfg.gamma,
+                                obs_masks=obs_masks(cfg))  # fmt: skip
+    record = {"format": WARM_FORMAT, "sac_config": scfg.to_dict(), **provenance(run, cfg)}
+    state = agent.init(jax.random.PRNGKey(cfg.seed), scfg, OBS_DIM, ACT_DIM)
+    rng, start = np.random.default_rng(cfg.seed + 1), 0
+    if latest.with_suffix(".json").exists():
+        meta = _check_warm(latest, record)
+        state = SACState(*checkpoint.load(latest, {"agent": state})["agent"])
+        rng, start = rng_from_state(meta["sampler_rng"], f"checkpoint {latest}"), meta["step"]
+
+    def save(path, step):
+        meta = {**record, "step": step, "sampler_rng": rng_state(rng)}
+        checkpoint.save(path, {"agent": state}, meta)
+
+    p, t0 = cfg.pretrain, time.perf_counter()
+    with Progress(n, "sac + ode warm start", initial=start) as bar:
+        for step in range(start + 1, n + 1):
+            batch = sampler.sample(rng, scfg.batch_size)
+            state, info = agent.update(state, scfg, {k: batch[k] for k in BATCH_KEYS})
+            if step % p.log_every == 0 or step == n:
+                info = {k: float(v) for k, v in info.items()}
+                run.log({"stage": "pretrain", "step": step, **namespaced("train", info)})
+                bar.update(step - bar.count)
+            if step % p.checkpoint_every == 0 or step == n:
+                save(latest, step)
+    save(final, n)
+    return {"steps": n, "wall_s": time.perf_counter() - t0}
+
+
+def _check_warm(path, record: dict) -> dict:
+    """The warm-start checkpoint's meta; ValueError naming it when it is not this run's."""
+    meta = checkpoint.load_meta(path)
+    record = json.loads(json.dumps(record))  # as read back: tuples become lists
+    for key in ("format", "sac_config", "config_sha256", "buffer_sha256"):
+        if meta.get(key) != record[key]:
+            raise ValueError(
+                f"checkpoint {path} was made with another {key} than this run's: use a new "
+                "--run-dir, or the options it was made with"
+            )
+    return meta
+
+
+def load_warm_start(run: RunDir, cfg: RunConfig, sac: OnlineSAC) -> None:
+    """Start `sac` from stage B's warm-started agent (SAC + ODE)."""
+    from pia.pipeline.pretrain import provenance
+    from pia.sac.agent import SACState
+
+    final = run.checkpoints / "warm-start"
+    if not final.with_suffix(".json").exists():
+        raise FileNotFoundError(
+            f"no warm-start checkpoint in {run.checkpoints}: run `cli.py pretrain --method "
+            "sac-ode` first"
+        )
+    record = {"format": WARM_FORMAT, "sac_config": sac.scfg.to_dict(), **provenance(run, cfg)}
+    _check_warm(final, record)
+    sac.start_from(SACState(*checkpoint.load(final, {"agent": sac.state})["agent"]))
+
+
 def train_online(run: RunDir, cfg: RunConfig) -> dict:
-    """`finetune.episodes` episodes of SAC from scratch on the held-out task, resumable."""
+    """`finetune.episodes` episodes of online SAC on the held-out task, resumable: from
+    scratch (`--method sac`) or from the warm start (`--method sac-ode`)."""
     f = cfg.finetune
     sac = OnlineSAC(cfg)
+    if cfg.method == "sac-ode":
+        load_warm_start(run, cfg, sac)
     latest = run.checkpoints / "sac-latest"
     if latest.with_suffix(".json").exists():
         sac.restore(latest)
     env = make_env(cfg)
     t0 = time.perf_counter()
+    label = "sac + ode" if sac.warm else "sac scratch"
     try:
-        with Progress(f.episodes, "sac scratch", initial=sac.episodes_done) as bar:
+        with Progress(f.episodes, label, initial=sac.episodes_done) as bar:
             for k in range(sac.episodes_done, f.episodes):
                 obs, info = env.reset(seed=episode_seed(cfg, k))
                 sac.nstep.reset()
