@@ -129,6 +129,7 @@ BAD = [
     ("--sac.batch_size", ["0"], ">= 1"),
     ("--sac.start_steps", ["-1"], ">= 0"),
     ("--sac.utd_ratio", ["-0.5"], ">= 0"),
+    ("--sac.warm_start_steps", ["0"], ">= 1"),
     ("--env.green_lap_gain", ["0"], "green_lap_gain must be > 0"),
     ("--env.reward_alpha_per_m", ["nan"], "must be finite and >= 0"),
     ("--env.low_speed_rule", ["fia"], "choose one of ['acgym', 'paper']"),
