@@ -75,6 +75,11 @@ def test_scratch_needs_no_buffer_and_is_a_planner(tmp_path, capsys):
                      "--run-dir", str(tmp_path / "x")])  # fmt: skip
     assert code == 2 and "choose one of" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+    for method in ("tdmpc2-scratch", "sac", "sac-ode"):  # no stage B to adopt: said, not ignored
+        code = cli.main(["pretrain", "--preset", "smoke", "--method", method, "--run-dir",
+                         str(tmp_path / method), "--reuse-pretrained", str(tmp_path)])  # fmt: skip
+        assert code == 2, method
+        assert f"--method {method} has no pretrained checkpoint" in capsys.readouterr().err
 
 
 def test_table_9_scratch_row_runs_in_the_synthetic_experiment(tmp_path):

@@ -114,9 +114,10 @@ def cmd_build_buffer(args) -> int:
 
 def cmd_pretrain(args) -> int:
     from pia.pipeline.buffer import verify_buffer
-    from pia.pipeline.methods import needs_buffer, pretrain_stage
+    from pia.pipeline.methods import check_reuse, needs_buffer, pretrain_stage
 
     run, cfg = resolve(args)
+    check_reuse(cfg.method, args.reuse_pretrained)
     if needs_buffer(cfg.method):
         verify_buffer(run)
     run.prepare(cfg)
@@ -142,11 +143,18 @@ def cmd_finetune(args) -> int:
 
 def cmd_run(args) -> int:
     from pia.pipeline.buffer import build_buffer
-    from pia.pipeline.methods import LABELS, finetune_stage, needs_buffer, pretrain_stage
+    from pia.pipeline.methods import (
+        LABELS,
+        check_reuse,
+        finetune_stage,
+        needs_buffer,
+        pretrain_stage,
+    )
     from pia.pipeline.report import report
 
     jobs = dataset_jobs(args.jobs)
     run, cfg = resolve(args)
+    check_reuse(cfg.method, args.reuse_pretrained)
     run.prepare(cfg)
     print(f"{LABELS[cfg.method]} run '{cfg.name}' in {run.root} (rerun the same command to "
           "resume)")  # fmt: skip
@@ -169,7 +177,8 @@ def cmd_eval(args) -> int:
     run, cfg = resolve(args)
     if not is_planner(cfg.method):
         raise ValueError(
-            f"--method {cfg.method}: `cli.py eval` drives the planners (pia, pia-ac, fowm); "
+            f"--method {cfg.method}: `cli.py eval` drives the planners (pia, pia-ac, fowm, "
+            "tdmpc2-scratch); "
             "IQL's evaluation episodes are its finetune stage, SAC's episodes its training"
         )
     if args.checkpoint:

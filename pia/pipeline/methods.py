@@ -102,11 +102,22 @@ def is_planner(method: str) -> bool:
     return method in ("pia", "pia-ac", "fowm", "tdmpc2-scratch")
 
 
+def check_reuse(method: str, reuse: str | None) -> None:
+    """--reuse-pretrained is for the methods whose stage B is a pretrained checkpoint on
+    B_offline; for the others a ValueError naming the flag (never silently ignored)."""
+    if reuse and method in ("sac", "tdmpc2-scratch", "sac-ode"):
+        raise ValueError(
+            f"--reuse-pretrained: --method {method} has no pretrained checkpoint to adopt "
+            "(only pia, pia-ac, fowm and iql pretrain on B_offline)"
+        )
+
+
 def pretrain_stage(run: RunDir, cfg: RunConfig, reuse: str | None = None) -> dict:
     """Stage B of `cfg.method` (resumable); SAC scratch has none and says so. `reuse`: a
     run directory whose finished stage B, if its inputs equal this run's, is taken instead
     (pia.pipeline.reuse)."""
     run = run.for_method(cfg.method)
+    check_reuse(cfg.method, reuse)
     if cfg.method == "sac":
         return {"skipped": "SAC scratch has no offline phase (Table 7: trained from scratch)"}
     if cfg.method == "tdmpc2-scratch":
