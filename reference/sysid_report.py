@@ -82,8 +82,10 @@ never acts); **rolling resistance**, which Appendix C does not have (no CarParam
 `dynamics="ode"` could not use it; the target's 0.015 m g ~ 84 N and its engine braking are
 structural differences the fitted drag and brakes can only partly absorb).
 
-**Fit** (`pia/sysid/fit.py`). Multiple shooting: windows of 25 periods (1 s) every 12
-periods, starting from the measured state, with the recorded controls; windows where the
+**Fit** (`pia/sysid/fit.py`). Multiple shooting: windows of 100 periods (4 s) every 50
+periods (chosen on the validation tracks' 5 s replay error among 1, 2 and 4 s windows and
+300-1200 Adam steps: reference/sysid_sweep.md; the first fit, 2026-12-15, used 1 s windows
+and 300 steps), starting from the measured state, with the recorded controls; windows where the
 speed drops below 5 m/s are left out (the ODE's kinematic blend). Loss: per window the mean
 of ((ODE - measured) / scale)^2 over steps and channels, scale = 0.5 m, 0.5 m, 0.02 rad,
 0.5 m/s, 0.2 m/s, 0.05 rad/s, then a Cauchy robustification c log(1 + e / c), c = 1 (on

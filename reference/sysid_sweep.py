@@ -40,14 +40,21 @@ SETTINGS = {
     "w50-s600": (50, 25, 600),
     "w50-s1200": (50, 25, 1200),
     "w100-s600": (100, 50, 600),
+    "w150-s600": (150, 75, 600),  # added after w100 led: does the trend go on?
+    "w200-s600": (200, 100, 600),
 }
 
 
-def fit_one(name: str, data: Path, out: Path) -> tuple[Path, float]:
-    """The fit of setting `name` (skipped if its JSON exists); (path, wall seconds)."""
+OUTCOME = {1: "did not converge", 2: "refused: an episode shorter than the window"}
+"""`cli.py sysid fit`'s exit codes other than 0, as the table says them (2: its input check;
+the telemetry's crash-ended episodes are as short as 133 steps)."""
+
+
+def fit_one(name: str, data: Path, out: Path) -> tuple[Path, float, int]:
+    """The fit of setting `name` (skipped if its JSON exists); (path, wall seconds, exit code)."""
     path, timing = out / f"{name}.json", out / f"{name}.wall_s"
     if path.exists():
-        return path, float(timing.read_text()) if timing.exists() else float("nan")
+        return path, float(timing.read_text()) if timing.exists() else float("nan"), 0
     w, stride, steps = SETTINGS[name]
     t0 = time.perf_counter()
     code = cli(["sysid", "fit", "--data", str(data), "--out", str(path), "--window-steps",
@@ -55,7 +62,7 @@ def fit_one(name: str, data: Path, out: Path) -> tuple[Path, float]:
     wall = time.perf_counter() - t0
     if code == 0:
         timing.write_text(f"{wall:.1f}\n")  # beside the fit: its JSON stays the CLI's
-    return path, wall
+    return path, wall, code
 
 
 def score(path: Path, episodes: list) -> dict[float, dict]:
@@ -79,11 +86,11 @@ def main() -> None:
     nominal = {r["horizon_s"]: r for r in report.open_loop_table(val, {"nominal": F3})}
     rows = []
     for name in SETTINGS:
-        path = out / f"{name}.json"
+        path, code = out / f"{name}.json", None
         if name in args.only:
-            path, _ = fit_one(name, data, out)
+            path, _, code = fit_one(name, data, out)
         if not path.exists():
-            rows.append((name, None, None, None))
+            rows.append((name, None, OUTCOME.get(code, "not run"), None))
             continue
         blob = json.loads(path.read_text())
         timing = out / f"{name}.wall_s"
@@ -117,8 +124,7 @@ def document(rows: list, nominal: dict, best: str | None) -> str:
     for name, blob, sc, wall in rows:
         w, stride, steps = SETTINGS[name]
         if blob is None:
-            L.append(f"| {name} | {w} | {stride} | {steps} | not converged or not run | "
-                     "- | - | - | - |")  # fmt: skip
+            L.append(f"| {name} | {w} | {stride} | {steps} | {sc} | - | - | - | - |")
             continue
         it = blob["loss"]["best_iteration"]
         mark = "**" if name == best else ""

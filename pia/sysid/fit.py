@@ -69,14 +69,16 @@ call equally bad after 1 s)."""
 class FitConfig:
     """Multiple-shooting fit settings."""
 
-    window_steps: int = 25
-    """Shooting window, control periods (25 = 1 s)."""
-    stride_steps: int = 12
+    window_steps: int = 100
+    """Shooting window, control periods (100 = 4 s: the best 5 s validation replay error of
+    reference/sysid_sweep.md; longer windows would exceed the telemetry's shortest,
+    crash-ended episodes)."""
+    stride_steps: int = 50
     """Window start spacing, control periods."""
     min_speed_mps: float = 5.0
     """Windows whose measured speed drops below this are left out (low-speed blend region)."""
-    steps: int = 300
-    """Adam iterations."""
+    steps: int = 600
+    """Adam iterations (the best iterate of the chosen fit was 225)."""
     batch_windows: int = 64
     """Windows per Adam step (seeded random draw)."""
     learning_rate: float = 0.03
