@@ -99,6 +99,8 @@ def test_an_interrupted_warm_start_resumes_to_the_same_agent(straight, tmp_path,
     a = _arrays(straight / "methods" / "sac-ode" / "checkpoints" / "warm-start")
     b = _arrays(ck / "warm-start")
     assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+    assert cli.main(["finetune", *BASE, "--run-dir", str(resumed)]) == 0  # finds warm-start
+    assert len(list((resumed / "methods" / "sac-ode" / "episodes").glob("finetune-*"))) == 2
 
 
 def test_sac_ode_needs_ode_data():

@@ -75,6 +75,10 @@ def test_scratch_needs_no_buffer_and_is_a_planner(tmp_path, capsys):
                      "--run-dir", str(tmp_path / "x")])  # fmt: skip
     assert code == 2 and "choose one of" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+    code = cli.main(["finetune", "--preset", "smoke", "--method", "tdmpc2-scratch",
+                     "--run-dir", str(tmp_path / "y")])  # fmt: skip
+    assert code == 2
+    assert "run `cli.py pretrain --method tdmpc2-scratch" in capsys.readouterr().err
     for method in ("tdmpc2-scratch", "sac", "sac-ode"):  # no stage B to adopt: said, not ignored
         code = cli.main(["pretrain", "--preset", "smoke", "--method", method, "--run-dir",
                          str(tmp_path / method), "--reuse-pretrained", str(tmp_path)])  # fmt: skip

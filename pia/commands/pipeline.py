@@ -127,12 +127,13 @@ def cmd_pretrain(args) -> int:
 
 def cmd_finetune(args) -> int:
     from pia.pipeline.buffer import verify_buffer
-    from pia.pipeline.methods import finetune_stage, needs_buffer
+    from pia.pipeline.methods import finetune_stage, needs_buffer, stage_b_output
 
     run, cfg = resolve(args)
     if needs_buffer(cfg.method):
         verify_buffer(run)
-        _require(run.checkpoints / "pretrained.json",
+    if name := stage_b_output(cfg.method):
+        _require(run.for_method(cfg.method).checkpoints / f"{name}.json",
                  f"run `cli.py pretrain --method {cfg.method} --run-dir {run.root}`")  # fmt: skip
     run.prepare(cfg)
     if warning := episode_cap_warning(cfg):

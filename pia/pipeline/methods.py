@@ -102,6 +102,12 @@ def is_planner(method: str) -> bool:
     return method in ("pia", "pia-ac", "fowm", "tdmpc2-scratch")
 
 
+def stage_b_output(method: str) -> str | None:
+    """The checkpoint stage B leaves for stage C (RUN[/methods/M]/checkpoints/NAME), or None
+    for SAC scratch, which has no stage B."""
+    return {"sac": None, "sac-ode": "warm-start"}.get(method, "pretrained")
+
+
 def check_reuse(method: str, reuse: str | None) -> None:
     """--reuse-pretrained is for the methods whose stage B is a pretrained checkpoint on
     B_offline; for the others a ValueError naming the flag (never silently ignored)."""

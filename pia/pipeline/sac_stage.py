@@ -169,7 +169,7 @@ def warm_start(run: RunDir, cfg: RunConfig) -> dict:
         state = SACState(*checkpoint.load(latest, {"agent": state})["agent"])
         rng, start = rng_from_state(meta["sampler_rng"], f"checkpoint {latest}"), meta["step"]
 
-    def save(path, step):
+    def save(path, step, state):
         meta = {**record, "step": step, "sampler_rng": rng_state(rng)}
         checkpoint.save(path, {"agent": state}, meta)
 
@@ -183,8 +183,8 @@ def warm_start(run: RunDir, cfg: RunConfig) -> dict:
                 run.log({"stage": "pretrain", "step": step, **namespaced("train", info)})
                 bar.update(step - bar.count)
             if step % p.checkpoint_every == 0 or step == n:
-                save(latest, step)
-    save(final, n)
+                save(latest, step, state)
+    save(final, n, state)
     return {"steps": n, "wall_s": time.perf_counter() - t0}
 
 
