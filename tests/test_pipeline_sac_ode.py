@@ -15,7 +15,7 @@ from pia.pipeline import sac_stage
 from pia.pipeline.config import BufferConfig, RunConfig
 from pia.pipeline.rundir import RunDir
 
-BASE = ["--preset", "smoke", "--method", "sac-ode"]
+BASE = ["--preset", "smoke", "--method", "sac-ode", "--buffer.sim_tracks"]  # ODE data only
 
 
 def _arrays(path):
@@ -49,7 +49,8 @@ def test_warm_start_reads_the_ode_data_alone_then_sac_runs_online(straight, monk
         return cls(datasets, **kw)
 
     monkeypatch.setattr(store, "TransitionSampler", spy)
-    cfg = dataclasses.replace(builtin_presets()["smoke"], method="sac-ode")
+    cfg = dataclasses.replace(RunDir(straight).load_config(), method="sac-ode")
+    assert cfg.buffer.sim_tracks == () and cfg.sac == builtin_presets()["smoke"].sac
     other = RunDir(straight.parent / "other")
     other.root.mkdir()
     (other.root / "buffer.json").write_text((straight / "buffer.json").read_text())
