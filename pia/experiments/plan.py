@@ -34,7 +34,7 @@ from pia.experiments.methods import MethodUnavailable, method_command
 from pia.pipeline.buffer import dataset_names
 from pia.pipeline.config import MAX_SEED
 from pia.pipeline.fingerprint import digest
-from pia.pipeline.methods import needs_buffer
+from pia.pipeline.method_config import ADOPTS_PRETRAINED
 
 
 @dataclass(frozen=True)
@@ -326,9 +326,7 @@ def make_plan(
                 full += ["--run-dir", str(root / cid), "--seed", str(seed)]
                 plan_ids.add(cid)
                 after: tuple[str, ...] = ()
-                # stage B is the same for every task with these slots (SAC + ODE's warm start
-                # is not a pretrained checkpoint `--reuse-pretrained` adopts: each cell has its own)
-                if needs_buffer(row.method) and row.method != "sac-ode":
+                if row.method in ADOPTS_PRETRAINED:  # the same stage B for every task's cell
                     data_tracks = frozenset(t for _, t, _, _ in specs)
                     method = flag_value(full, "--method", "pia")
                     key = (method, pretraining_argv(full), data_tracks | {task.track})

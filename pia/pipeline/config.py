@@ -23,6 +23,7 @@ from pia.pipeline.checks import flag, param, validate
 from pia.pipeline.method_config import (
     METHODS,
     ODE_ONLY,
+    PLANNERS,
     TARGET_ONLY,
     FOWMMethodConfig,
     IQLMethodConfig,
@@ -429,7 +430,7 @@ class RunConfig:
             where = f"--fowm.preset {self.fowm.preset!r}"
         for section in ("buffer", "finetune"):
             steps = getattr(self, section).max_episode_steps
-            if steps < horizon and self.method in ("pia", "pia-ac", "fowm", "tdmpc2-scratch"):
+            if steps < horizon and self.method in PLANNERS:
                 raise ValueError(
                     f"{flag(section, 'max_episode_steps')} {steps} is shorter than the planning "
                     f"horizon {horizon} of {where}: no training sequence would fit in an episode"

@@ -24,6 +24,13 @@ ODE_ONLY = ("sac-ode",)
 NO_OFFLINE_DATA = ("sac", "tdmpc2-scratch")
 """Methods that read no offline data: B_offline is neither built nor opened for them."""
 
+PLANNERS = ("pia", "pia-ac", "fowm", "tdmpc2-scratch")
+"""Methods whose stage C is the planners' finetuning (TD-MPC2 or FOWM with MPPI)."""
+
+ADOPTS_PRETRAINED = ("pia", "pia-ac", "fowm", "iql")
+"""Methods whose stage B is a pretrained checkpoint on B_offline: one run may adopt another's
+(`--reuse-pretrained`), and an experiment shares it between the tasks it serves."""
+
 TARGET_ONLY = ("pia-ac", "fowm", "iql")
 """Methods trained on the target-simulator (the paper's AC) datasets alone: ODE datasets of
 B_offline are left out ("uses AC datasets")."""

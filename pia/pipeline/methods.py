@@ -99,7 +99,9 @@ def planner_agent(cfg: RunConfig) -> AgentAdapter:
 
 
 def is_planner(method: str) -> bool:
-    return method in ("pia", "pia-ac", "fowm", "tdmpc2-scratch")
+    from pia.pipeline.method_config import PLANNERS
+
+    return method in PLANNERS
 
 
 def stage_b_output(method: str) -> str | None:
@@ -111,10 +113,12 @@ def stage_b_output(method: str) -> str | None:
 def check_reuse(method: str, reuse: str | None) -> None:
     """--reuse-pretrained is for the methods whose stage B is a pretrained checkpoint on
     B_offline; for the others a ValueError naming the flag (never silently ignored)."""
-    if reuse and method in ("sac", "tdmpc2-scratch", "sac-ode"):
+    from pia.pipeline.method_config import ADOPTS_PRETRAINED
+
+    if reuse and method not in ADOPTS_PRETRAINED:
         raise ValueError(
             f"--reuse-pretrained: --method {method} has no pretrained checkpoint to adopt "
-            "(only pia, pia-ac, fowm and iql pretrain on B_offline)"
+            f"(only {', '.join(ADOPTS_PRETRAINED)} pretrain on B_offline)"
         )
 
 

@@ -148,7 +148,7 @@ def warm_start(run: RunDir, cfg: RunConfig) -> dict:
     """Stage B of SAC + ODE: `sac.warm_start_steps` SAC updates on the ODE datasets of
     B_offline, resumable; writes RUN/methods/sac-ode/checkpoints/warm-start."""
     from pia.pipeline.buffer import obs_masks, offline_sources, open_offline
-    from pia.pipeline.pretrain import provenance, rng_from_state, rng_state
+    from pia.pipeline.pretrain import rng_from_state, rng_state
     from pia.sac import agent
     from pia.sac.agent import BATCH_KEYS, SACState
     from pia.store import TransitionSampler
@@ -161,7 +161,7 @@ def warm_start(run: RunDir, cfg: RunConfig) -> dict:
     datasets = open_offline(run, cfg.seed, offline_sources(cfg))
     sampler = TransitionSampler(datasets, n_step=scfg.n_step, gamma=scfg.gamma,
                                 obs_masks=obs_masks(cfg))  # fmt: skip
-    record = {"format": WARM_FORMAT, "sac_config": scfg.to_dict(), **provenance(run, cfg)}
+    record = _warm_record(run, cfg, scfg)
     state = agent.init(jax.random.PRNGKey(cfg.seed), scfg, OBS_DIM, ACT_DIM)
     rng, start = np.random.default_rng(cfg.seed + 1), 0
     if latest.with_suffix(".json").exists():
@@ -188,6 +188,13 @@ def warm_start(run: RunDir, cfg: RunConfig) -> dict:
     return {"steps": n, "wall_s": time.perf_counter() - t0}
 
 
+def _warm_record(run: RunDir, cfg: RunConfig, scfg) -> dict:
+    """What a warm-start checkpoint records of its inputs (and `_check_warm` compares)."""
+    from pia.pipeline.pretrain import provenance
+
+    return {"format": WARM_FORMAT, "sac_config": scfg.to_dict(), **provenance(run, cfg)}
+
+
 def _check_warm(path, record: dict) -> dict:
     """The warm-start checkpoint's meta; ValueError naming it when it is not this run's."""
     meta = checkpoint.load_meta(path)
@@ -203,7 +210,6 @@ def _check_warm(path, record: dict) -> dict:
 
 def load_warm_start(run: RunDir, cfg: RunConfig, sac: OnlineSAC) -> None:
     """Start `sac` from stage B's warm-started agent (SAC + ODE)."""
-    from pia.pipeline.pretrain import provenance
     from pia.sac.agent import SACState
 
     final = run.checkpoints / "warm-start"
@@ -212,8 +218,7 @@ def load_warm_start(run: RunDir, cfg: RunConfig, sac: OnlineSAC) -> None:
             f"no warm-start checkpoint in {run.checkpoints}: run `cli.py pretrain --method "
             "sac-ode` first"
         )
-    record = {"format": WARM_FORMAT, "sac_config": sac.scfg.to_dict(), **provenance(run, cfg)}
-    _check_warm(final, record)
+    _check_warm(final, _warm_record(run, cfg, sac.scfg))
     sac.start_from(SACState(*checkpoint.load(final, {"agent": sac.state})["agent"]))
 
 
