@@ -1,10 +1,10 @@
 """Benchmark: racing-env steps per second with full 125-channel observations.
 
-Single car (issue 17): one car through `gymnasium.make("pia/Racing-v0")` against
-gymnasium's `Pendulum-v1` in the same run, blocks interleaved so both see the same machine
-load; only `env.step` is timed (the reference driver's actions and Pendulum's constant
-action are chosen outside the clock). Prints both rates and their ratio (target: within
-20x of Pendulum-v1).
+Single car (issue 17): one car through `gymnasium.make("pia/Racing-v0")`, on the default
+fast layer and on the spec (`queries="reference"`), against gymnasium's `Pendulum-v1` in
+the same run, blocks interleaved so all see the same machine load; only `env.step` is
+timed (the reference driver's actions and Pendulum's constant action are chosen outside
+the clock). Prints the rates and their ratios (target: within 20x of Pendulum-v1).
 
 Batched: steps `RacingVectorEnv` (gymnasium API, autoreset on) driven by the reference
 driver, so the cars stay on track and every step computes dynamics, gearbox, projection, 11
@@ -50,24 +50,36 @@ def _timed_steps(env, action_fn, seconds: float) -> float:
     return spent / steps
 
 
-def single_env_rates(track, dynamics, tracks_dir, seconds: float) -> tuple[float, float]:
-    """(racing, pendulum) env-steps/s: gymnasium.make("pia/Racing-v0") with one car and
-    full observations, and Pendulum-v1, best of 3 interleaved blocks each."""
-    racing = gymnasium.make("pia/Racing-v0", track=track, dynamics=dynamics, tracks_dir=tracks_dir)
-    core = racing.unwrapped.core
-    driver = ReferenceDriver(core.track)
-    racing.reset(seed=0)
+def single_env_rates(track, dynamics, tracks_dir, seconds: float) -> dict[str, float]:
+    """Env-steps/s of gymnasium.make("pia/Racing-v0") with one car and full observations
+    on the default fast layer ('fused': pia/env/fused_step.py for the ODE, else the fused
+    track queries) and on the spec ('reference', queries="reference"), and of Pendulum-v1:
+    best of 3 interleaved blocks each."""
+    envs = {
+        q: gymnasium.make(
+            "pia/Racing-v0", track=track, dynamics=dynamics, tracks_dir=tracks_dir, queries=q
+        )  # fmt: skip
+        for q in ("auto", "reference")
+    }
     pendulum = gymnasium.make("Pendulum-v1")
     pendulum.reset(seed=0)
     torque = np.zeros(1, dtype=np.float32)
-    for _ in range(5):  # warm-up: leave the start line, first calls of every kernel
-        racing.step(driver.act(core)[0])
-        pendulum.step(torque)
-    best_r = best_p = np.inf
+    actors = {}
+    for q, env in envs.items():
+        core = env.unwrapped.core
+        driver = ReferenceDriver(core.track)
+        env.reset(seed=0)
+        actors[q] = (lambda d, c: lambda: d.act(c)[0])(driver, core)
+        for _ in range(5):  # warm-up: leave the start line, first calls of every kernel
+            env.step(actors[q]())
+    best = {"fused": np.inf, "reference": np.inf, "pendulum": np.inf}
     for _ in range(3):
-        best_r = min(best_r, _timed_steps(racing, lambda: driver.act(core)[0], seconds / 6))
-        best_p = min(best_p, _timed_steps(pendulum, lambda: torque, seconds / 6))
-    return 1.0 / best_r, 1.0 / best_p
+        for q, env in envs.items():
+            name = "fused" if q == "auto" else q
+            best[name] = min(best[name], _timed_steps(env, actors[q], seconds / 9))
+        best["pendulum"] = min(best["pendulum"], _timed_steps(pendulum, lambda: torque,
+                                                              seconds / 9))  # fmt: skip
+    return {k: 1.0 / v for k, v in best.items()}
 
 
 def env_rate(env: RacingVectorEnv, driver: ReferenceDriver, seconds: float) -> float:
@@ -134,10 +146,12 @@ def main() -> None:
     args = ap.parse_args()
     print(f"# bench_env: track {args.track}, dynamics {args.dynamics}, "
           f"{platform.processor() or platform.machine()}, numpy {np.__version__}")  # fmt: skip
-    racing, pendulum = single_env_rates(args.track, args.dynamics, args.tracks_dir, args.seconds)
-    ratio = pendulum / racing
-    print(f"single car, gymnasium.make('pia/Racing-v0'): {racing:10,.0f} env-steps/s")
-    print(f"Pendulum-v1, same run:                      {pendulum:10,.0f} env-steps/s")
+    rate = single_env_rates(args.track, args.dynamics, args.tracks_dir, args.seconds)
+    print(f"single car, gymnasium.make('pia/Racing-v0'):   {rate['fused']:10,.0f} env-steps/s")
+    print(f"  the same on the spec (queries='reference'): {rate['reference']:10,.0f} env-steps/s"
+          f"  (fast layer {rate['fused'] / rate['reference']:.1f}x)")  # fmt: skip
+    print(f"Pendulum-v1, same run:                        {rate['pendulum']:10,.0f} env-steps/s")
+    ratio = rate["pendulum"] / rate["fused"]
     print(f"Pendulum-v1 / racing: {ratio:.1f}x (target <= {SINGLE_TARGET_RATIO:.0f}x)")
     if args.single_only:
         return

@@ -61,10 +61,10 @@ sidecar's name and SHA-256. Loading refuses (ValueError naming the file and epis
 NaN/inf, a stuck channel (X, Y, vx or r constant over > 2 s), an episode shorter than a
 window, a shape mismatch, a sidecar whose digest differs from its manifest.
 
-**Model** (`pia/sysid/ode_jax.py`). The Appendix C ODE of pia/dynamics/ode_spec.py transcribed to
+**Model** (`pia/dynamics/ode_jax.py`). The Appendix C ODE of pia/dynamics/ode_spec.py transcribed to
 JAX with the same equations, low-speed regularisation and clipping (reference/ode.md,
 decisions 1-11), RK4 with two 20 ms substeps per 25 Hz period, `lax.scan` over periods,
-float64 in a scoped `jax.enable_x64`. tests/test_sysid_ode_jax.py: equal to the NumPy spec
+float64 in a scoped `jax.enable_x64`. tests/test_ode_jax.py: equal to the NumPy spec
 within 1e-9 m / 1e-10 m/s after 1 and 50 steps for 400 random states and controls (standstill,
 reversing, sliding, out-of-range pedals and gears), for F3 and for another car (measured
 max difference ~1e-13).
@@ -155,7 +155,7 @@ def plot_replay(episode, cars: dict, path: Path, start_s: float = 4.0, seconds: 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from pia.sysid import ode_jax
+    from pia.dynamics import ode_jax
 
     s, H = int(start_s / CONTROL_DT_S), int(seconds / CONTROL_DT_S)
     meas = episode.states[s : s + H + 1]

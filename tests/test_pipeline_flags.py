@@ -98,6 +98,7 @@ BAD = [
     ("--finetune.online_fraction", ["1"], "in (0, 1)"),
     ("--finetune.lr_scale", ["0"], "in (0, 1]"),
     ("--finetune.lr_scale", ["1.5"], "in (0, 1]"),
+    ("--finetune.online_ramp_steps", ["-1"], ">= 0"),
     ("--finetune.eval_episodes", ["0"], ">= 1"),
     ("--finetune.start", ["pits"], "choose one of"),
     ("--finetune.actor", ["mppi"], "choose one of"),

@@ -196,3 +196,10 @@ class OdeDynamics(BicycleDynamics):
 
     def _derivatives(self, xt: np.ndarray, c: Controls, k: CarConstants) -> np.ndarray:
         return _derivatives(xt, c, k)
+
+    def jax_model(self):
+        """This car's parameters for the JAX transcription (pia.dynamics.ode_jax.OdeParams):
+        the env's fused step (pia/env/fused_step.py) runs this model in JAX."""
+        from pia.dynamics import ode_jax
+
+        return ode_jax.from_car(self.params)

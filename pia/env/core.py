@@ -99,13 +99,18 @@ def _cut(out, k: int):
 
 
 # -- formulas --------------------------------------------------------------------------------
+def wheel_body(lf_m: float, lr_m: float, tw_m: float) -> np.ndarray:
+    """Body-frame positions (4, 2) [forward, left] of the fl, fr, rl, rr wheel centres:
+    axles at +lf and -lr from the CoG (Table 3), wheels at +-tw/2 (left positive)."""
+    return np.array([[lf_m, 0.5 * tw_m], [lf_m, -0.5 * tw_m],
+                     [-lr_m, 0.5 * tw_m], [-lr_m, -0.5 * tw_m]])  # fmt: skip
+
+
 def wheel_positions(
     x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray, lf_m: float, lr_m: float, tw_m: float
 ) -> np.ndarray:
-    """World positions (N, 4, 2) of the fl, fr, rl, rr wheel centres: axles at +lf and -lr
-    from the CoG (Table 3), wheels at +-tw/2 (left positive)."""
-    bx = np.array([lf_m, lf_m, -lr_m, -lr_m])
-    by = np.array([0.5, -0.5, 0.5, -0.5]) * tw_m
+    """World positions (N, 4, 2) of the fl, fr, rl, rr wheel centres (`wheel_body`)."""
+    bx, by = wheel_body(lf_m, lr_m, tw_m).T
     c, s = np.cos(yaw_rad)[:, None], np.sin(yaw_rad)[:, None]
     return np.stack([x_m[:, None] + c * bx - s * by, y_m[:, None] + s * bx + c * by], axis=-1)
 
@@ -209,6 +214,12 @@ class EnvParams:
     grid_xy: np.ndarray
     """(2,) the grid slot: the centreline at the start line (standing starts)."""
     grid_yaw_rad: float
+    fused: Any = None
+    """pia.track.fused.FusedQueries: every track query of a step in one call (the fast
+    layer, `queries`), or None: the track's own queries one by one (the spec)."""
+    fused_step: Any = None
+    """pia.env.fused_step.FusedStep: the dynamics period, its telemetry and the queries in
+    one call, where the queries are fused and the dynamics offers a JAX model; else None."""
 
     dt_s = CONTROL_DT_S
     """Control period, s (25 Hz)."""
@@ -240,13 +251,55 @@ def _frozen(a) -> np.ndarray:
     return out
 
 
+QUERIES = ("auto", "fused", "reference")
+"""How a step asks the track (`make_params(queries=...)`): 'fused', one jitted call for
+all of a step's queries of up to FUSED_MAX_CARS cars (pia.track.fused, equal to the spec
+at a stated tolerance);
+'reference', the track's NumPy/JAX queries one by one (the spec); 'auto', fused for up to
+FUSED_MAX_CARS cars on a pia.track.Track (where one call per step is what a car costs),
+else reference."""
+
+
+def _fused_queries(track, num_cars: int, queries: str):
+    from pia.track.fused import FUSED_MAX_CARS, FusedQueries
+
+    if queries not in QUERIES:
+        raise ValueError(f"queries={queries!r}: choose one of {QUERIES}")
+    supported = FusedQueries.supports(track)
+    if queries == "fused" and not supported:
+        raise ValueError(
+            f"queries='fused' needs a pia.track.Track (centerline, corridor, widths); "
+            f"got {type(track).__name__}"
+        )
+    if queries == "fused" and num_cars > FUSED_MAX_CARS:
+        raise ValueError(
+            f"queries='fused' takes at most {FUSED_MAX_CARS} cars, got {num_cars}: use 'auto'"
+        )
+    if queries == "reference" or not supported or num_cars > FUSED_MAX_CARS:
+        return None
+    cache = track.__dict__.setdefault("_fused_queries", {})  # tables built once per track
+    if "env" not in cache:
+        cache["env"] = FusedQueries(
+            track, ob.RAY_ANGLES_RAD, ob.MAX_RAY_M, ob.CURVATURE_AHEAD_M, WHEEL_TEST_MARGIN_M
+        )
+    return cache["env"]
+
+
 def make_params(
-    track, dynamics: Dynamics, num_cars: int, cfg: EnvConfig | None = None
-) -> EnvParams:
+    track, dynamics: Dynamics, num_cars: int, cfg: EnvConfig | None = None,
+    queries: str = "auto",
+) -> EnvParams:  # fmt: skip
     """The frozen params of N = `num_cars` cars on `track` driven by `dynamics`, the car
-    taken from the dynamics (`car_of`)."""
+    taken from the dynamics (`car_of`); `queries` how a step asks the track (QUERIES)."""
     if isinstance(num_cars, bool) or not isinstance(num_cars, int | np.integer) or num_cars < 1:
         raise ValueError(f"num_cars (num_envs) must be an int >= 1, got {num_cars!r}")
+    fused = _fused_queries(track, int(num_cars), queries)
+    fused_step = None
+    if fused is not None:
+        from pia.env.fused_step import FusedStep
+
+        if FusedStep.supports(dynamics):
+            fused_step = FusedStep(dynamics, fused)
     rl = track.raceline
     s, xy = _frozen(rl.s_m), _frozen(rl.xy)
     d = np.roll(xy, -1, axis=0) - xy
@@ -265,6 +318,7 @@ def make_params(
         raceline=Raceline(s, xy, float(rl.length_m), _frozen(heading), _frozen(vref)),
         line_raceline_s_m=float(np.asarray(start.raceline_s_m)[0]),
         grid_xy=_frozen(track.start_xy), grid_yaw_rad=float(track.start_heading_rad),
+        fused=fused, fused_step=fused_step,
     )  # fmt: skip
 
 
@@ -573,8 +627,10 @@ def step(
     st.held[idx] = act.integrate(st.held[idx], a[idx], cfg.actions)
     control = act.to_control(st.held[idx], st.gear[idx])  # (K, 4)
     g = grip(params, st)[idx]
-    # 2. one 40 ms dynamics step
-    st.dyn[idx] = bucketed(params.dynamics.step, (st.dyn[idx], control, g))
+    # 2. one 40 ms dynamics step (the fast layer: with the telemetry and track queries)
+    fused = _fused_period(params, st, idx, control, g)
+    if fused is None:
+        st.dyn[idx] = bucketed(params.dynamics.step, (st.dyn[idx], control, g))
     st.steps[idx] += 1
     # push the previous frame into the history before observing the new one (oldest out)
     for past, last in (("past_frames", "frame"), ("past_controls", "control_report")):
@@ -586,7 +642,7 @@ def step(
     su_prev = st.su_m[idx].copy()  # idx may be a slice: a view
     # 3.-4. telemetry, gearbox, geometry, observation; the reward
     r = np.zeros(n)
-    r[idx] = _observe(params, st, idx, first=False, control=control, grip_k=g)
+    r[idx] = _observe(params, st, idx, first=False, control=control, grip_k=g, fused=fused)
     # 5. laps (progress-based, laps.py)
     crossed, lap_time, nl, timing, lap_start = laps.lap_crossings(
         su_prev, st.su_m[idx], st.next_line_m[idx], st.timing[idx], st.lap_start_s[idx],
@@ -625,6 +681,22 @@ def step(
     return new, new.obs, r, terminated, truncated, info(params, new)
 
 
+def _fused_period(params: EnvParams, st: _Draft, idx, control: np.ndarray, g: np.ndarray):
+    """The fused step of cars `idx` (params.fused_step), writing their new dynamics state
+    into `st`: (telemetry, queries) for `_observe`; None without a fused step. A state that
+    is not finite is recomputed by the dynamics itself, which names what is wrong."""
+    if params.fused_step is None:
+        return None
+    car = params.car
+    body = wheel_body(car.lf_m, car.lr_m, params.cfg.track_width_m)
+    dyn, tel, q = params.fused_step(st.dyn[idx], control, g, st.s_m[idx], body)
+    if not np.isfinite(dyn).all():
+        st.dyn[idx] = bucketed(params.dynamics.step, (st.dyn[idx], control, g))
+        return None
+    st.dyn[idx] = dyn
+    return tel, q
+
+
 def _observe(
     params: EnvParams,
     st: _Draft,
@@ -632,29 +704,42 @@ def _observe(
     first: bool,
     control: np.ndarray | None = None,
     grip_k: np.ndarray | None = None,
+    fused: tuple | None = None,
 ) -> np.ndarray:
-    """Telemetry + geometry + observation of cars `idx`, written into the draft `st`;
-    returns their reward (K,)."""
+    """Telemetry + geometry + observation of cars `idx`, written into the draft `st`
+    (`fused`: telemetry and queries the fused step computed); returns their reward (K,)."""
     cfg, track = params.cfg, params.track
     if control is None:
         control = act.to_control(st.held[idx], st.gear[idx])
     if grip_k is None:
         grip_k = grip(params, st)[idx]
-    tel = bucketed(params.dynamics.telemetry, (st.dyn[idx], control, grip_k))
+    if fused is not None:
+        tel, q = fused
+    else:
+        tel, q = bucketed(params.dynamics.telemetry, (st.dyn[idx], control, grip_k)), None
     st.tel = _with_telemetry(st.tel, idx, tel, params.num_cars)
-    xy = np.stack([tel.x_m, tel.y_m], axis=-1)  # (K, 2)
-    proj = bucketed(track.project, (xy, None if first else st.s_m[idx]))
-    s_new = np.asarray(proj.s_m, float)
+    car = params.car
+    if q is None and params.fused is not None and not first:  # fast: one call
+        body = wheel_body(car.lf_m, car.lr_m, cfg.track_width_m)
+        q = params.fused(tel.x_m, tel.y_m, tel.yaw_rad, st.s_m[idx], body)  # padded there
+    if q is not None:
+        s_new, center_offset, rl_s, rl_offset = q.s_m, q.center_offset_m, q.raceline_s_m, \
+            q.raceline_offset_m  # fmt: skip
+        rays, curv, out = q.rays_m, q.curvature_1pm, q.wheels_out
+    else:  # the spec: the track's queries one by one
+        xy = np.stack([tel.x_m, tel.y_m], axis=-1)  # (K, 2)
+        proj = bucketed(track.project, (xy, None if first else st.s_m[idx]))
+        s_new, center_offset = np.asarray(proj.s_m, float), np.asarray(proj.center_offset_m, float)
+        rl_s, rl_offset = np.asarray(proj.raceline_s_m, float), proj.raceline_offset_m
+        rays = bucketed(_rays, (xy, tel.yaw_rad, s_new), track)  # (K, 11)
+        curv = bucketed(track.raceline_curvature_ahead, (rl_s,), ob.CURVATURE_AHEAD_M)  # (K, 12)
+        wheels = wheel_positions(tel.x_m, tel.y_m, tel.yaw_rad, car.lf_m, car.lr_m,
+                                 cfg.track_width_m)  # fmt: skip
+        out = _wheels_out(track, wheels, s_new, center_offset)
     if not first:
         st.su_m[idx] += laps.wrap_delta(s_new - st.s_m[idx], params.length_m)
     st.s_m[idx] = s_new
-    gap = -np.asarray(proj.raceline_offset_m, float)  # ACGym: negative on the left
-    rl_s = np.asarray(proj.raceline_s_m, float)
-    rays = bucketed(_rays, (xy, tel.yaw_rad, s_new), track)  # (K, 11)
-    curv = bucketed(track.raceline_curvature_ahead, (rl_s,), ob.CURVATURE_AHEAD_M)  # (K, 12)
-    car = params.car
-    wheels = wheel_positions(tel.x_m, tel.y_m, tel.yaw_rad, car.lf_m, car.lr_m, cfg.track_width_m)
-    out = _wheels_out(track, wheels, s_new, np.asarray(proj.center_offset_m, float))
+    gap = -np.asarray(rl_offset, float)  # ACGym: negative on the left
     st.wheels_out[idx], st.raceline_s_m[idx], st.gap_m[idx] = out, rl_s, gap
     st.put("frame", idx, ob.frame_values(
         tel.speed_mps, gap, tel.force_feedback, tel.rpm, tel.ay_g, tel.ax_g, tel.gear,
@@ -764,8 +849,9 @@ class RacingCore:
     `state` is an EnvState from the start (`init`: tel None until the first `reset`);
     `last_info` is the info arrays of the last reset or step."""
 
-    def __init__(self, track, dynamics: Dynamics, num_cars: int, cfg: EnvConfig | None = None):
-        self.params = make_params(track, dynamics, num_cars, cfg)
+    def __init__(self, track, dynamics: Dynamics, num_cars: int, cfg: EnvConfig | None = None,
+                 queries: str = "auto"):  # fmt: skip
+        self.params = make_params(track, dynamics, num_cars, cfg, queries)
         self.state = init(self.params)
         self.last_info = info(self.params, self.state)
 

@@ -85,11 +85,13 @@ def make_core(
     dynamics: str | Dynamics = "ode",
     tracks_dir: str | Path | None = None,
     config: EnvConfig | None = None,
+    queries: str = "auto",
     **overrides: Any,
 ) -> RacingCore:
     """The batched core from the env's constructor arguments: `track` is a pia.track.Track
     or a name for pia.track.load_track; `dynamics` a registry name or a Dynamics object
-    (the env's car is the dynamics' own `params`, pia.env.core.car_of)."""
+    (the env's car is the dynamics' own `params`, pia.env.core.car_of); `queries` how a step
+    asks the track (pia.env.core.QUERIES: the fused fast layer or the spec)."""
     from pia.track import load_track
 
     cfg = make_config(config, **overrides)
@@ -107,7 +109,7 @@ def make_core(
             f"dynamics must be a registry name or a Dynamics object, got "
             f"{type(dynamics).__name__} (lacks {missing})"
         )
-    return RacingCore(track_obj, dyn, num_cars, cfg)
+    return RacingCore(track_obj, dyn, num_cars, cfg, queries)
 
 
 class RacingEnv(gymnasium.Env):
@@ -168,6 +170,7 @@ class RacingEnv(gymnasium.Env):
         render_mode: str | None = None,
         config: EnvConfig | None = None,
         extra_info: Mapping[str, Any] | None = None,
+        queries: str = "auto",
         **overrides: Any,
     ):
         if render_mode not in (None, *self.metadata["render_modes"]):
@@ -177,7 +180,7 @@ class RacingEnv(gymnasium.Env):
         )
         if not relative_actions:
             cfg = make_config(cfg, actions=dataclasses.replace(cfg.actions, relative=False))
-        self.core = make_core(1, track, dynamics, tracks_dir, cfg)
+        self.core = make_core(1, track, dynamics, tracks_dir, cfg, queries)
         self.render_mode = render_mode
         if extra_info is not None and not isinstance(extra_info, Mapping):
             raise TypeError(f"extra_info must be a mapping, got {type(extra_info).__name__}")

@@ -48,6 +48,7 @@ class RacingVectorEnv(VectorEnv):
         config: EnvConfig | None = None,
         extra_info: Mapping[str, Any] | None = None,
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+        queries: str = "auto",
         **overrides: Any,
     ):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
@@ -65,7 +66,7 @@ class RacingVectorEnv(VectorEnv):
         )
         if not relative_actions:
             cfg = make_config(cfg, actions=dataclasses.replace(cfg.actions, relative=False))
-        self.core = make_core(num_envs, track, dynamics, tracks_dir, cfg)
+        self.core = make_core(num_envs, track, dynamics, tracks_dir, cfg, queries)
         self.num_envs = num_envs
         self.render_mode = render_mode
         if extra_info is not None and not isinstance(extra_info, Mapping):

@@ -372,6 +372,12 @@ class FinetuneConfig:
     0 collects without updating (an ablation)."""
     online_fraction: float = param(0.5, lo=0, lo_open=True, hi=1, hi_open=True)
     """Share of each batch from B_online, in (0, 1) (Algorithm 1 lines 21-23: 50/50)."""
+    online_ramp_steps: int = param(0, lo=0)
+    """0: every batch takes `online_fraction` from B_online (Algorithm 1). R > 0: the share
+    grows with B_online, online_fraction * n / (n + R) for n online transitions, so the
+    first episode's updates take a small share from a buffer of one episode and the share
+    reaches half of online_fraction at R transitions (beyond the paper, issue 14:
+    `online_share`)."""
     lr_scale: float = param(1.0, lo=0, lo_open=True, hi=1)
     """Learning rates of the finetuning updates as a share of the agent's (its `lr` and the
     world model's encoder lr), in (0, 1]: 1 is Algorithm 1 (the pretraining rates go on);
@@ -499,6 +505,7 @@ class RunConfig:
 
 ADDED_FIELDS: dict[tuple[str, str], Any] = {
     ("finetune", "lr_scale"): 1.0,
+    ("finetune", "online_ramp_steps"): 0,
     ("sac", "warm_start_steps"): 50_000,
     ("buffer", "ode_grip_range"): [1.0, 1.0],
     ("buffer", "ode_signal"): "all",

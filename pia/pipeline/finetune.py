@@ -216,10 +216,12 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
                 online_ds = Dataset.open(online_path)
                 n_steps = online_ds.episode(k)["action"].shape[0]
                 online = sequence_sampler([online_ds], cfg, tcfg.horizon)
+                share = online_share(f.online_fraction, f.online_ramp_steps,
+                                     online_ds.num_transitions)  # fmt: skip
                 mixed = (
                     online
                     if offline is None
-                    else BalancedSampler(offline, online, fraction=1.0 - f.online_fraction)
+                    else BalancedSampler(offline, online, fraction=1.0 - share)
                 )
                 info = {}
                 for _ in range(math.ceil(n_steps * f.updates_per_step)):
@@ -230,6 +232,7 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
                         {
                             "stage": "finetune",
                             "episode": k,
+                            "finetune/online_share": share,
                             **namespaced("train", {a: float(b) for a, b in info.items()}),
                             **probe_log(state, tcfg, probes),
                         }
@@ -242,6 +245,17 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
         writer.close()
         env.close()
     return {"episodes": f.episodes, "wall_s": time.perf_counter() - t0}
+
+
+def online_share(online_fraction: float, ramp_steps: int, online_transitions: int) -> float:
+    """Share of a finetuning batch drawn from B_online (FinetuneConfig.online_ramp_steps):
+    `online_fraction` (Algorithm 1) without a ramp, else online_fraction * n / (n + R) for
+    n online transitions, so a buffer of one short episode does not make half of every
+    batch. Positive whenever B_online holds a transition (the sampler takes at least one)."""
+    if ramp_steps == 0:
+        return online_fraction
+    n = max(int(online_transitions), 1)
+    return online_fraction * n / (n + ramp_steps)
 
 
 def finetune_update_config(agent_cfg, lr_scale: float):

@@ -24,8 +24,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from pia.dynamics import ode_jax
 from pia.params import CarParams, Pacejka
-from pia.sysid import ode_jax
 from pia.sysid.telemetry import Episode
 
 

@@ -1,4 +1,4 @@
-"""Equivalence: the JAX transcription (pia/sysid/ode_jax.py) against the NumPy spec
+"""Equivalence: the JAX transcription (pia/dynamics/ode_jax.py) against the NumPy spec
 (pia/dynamics/ode_spec.py; the fast NumPy layer is held to the same spec by
 tests/test_ode_spec.py), float64, across random states and controls (STYLE.md #9)."""
 
@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pia.dynamics import ode_spec
+from pia.dynamics import ode_jax, ode_spec
+from pia.dynamics.ode import OdeDynamics
 from pia.params import F3, Pacejka
-from pia.sysid import ode_jax
 
 # Tolerances: both are float64 evaluations of the same formulas in a different operation
 # order (rounding ~1e-16 relative); RK4 over 50 periods of a stable car amplifies that to
@@ -80,3 +80,23 @@ def test_parameters_matter():
     for name in ("drag_coeff", "downforce_coeff", "brake_front_n", "long_capacity_rear"):
         p = p0._replace(**{name: getattr(p0, name) * 1.1})
         assert np.abs(ode_jax.rollout(p, x, us, g)[-1] - base).max() > 1e-3, name
+
+
+TELEMETRY_ATOL = {"ax_g": 1e-10, "ay_g": 1e-10, "rpm": 1e-7, "force_feedback": 1e-12}
+"""Per-field tolerances where the default 1e-9 (m, rad, m/s, deg) does not fit the unit."""
+
+
+@pytest.mark.parametrize("car", [F3, OTHER_CAR], ids=["F3", "other"])
+def test_telemetry_equals_the_numpy_ode(car):
+    """`telemetry_t` (the fused env step's telemetry) against the NumPy ODE's, field by
+    field, at states from rest to 70 m/s (the low-speed blend and the ellipse included)."""
+    x, u, g = random_batch(3)
+    jax_tel = ode_jax.telemetry(car, x, u, g)
+    ref = OdeDynamics(params=car).telemetry(x, u, g)
+    slip = dict(zip(("slip_fl_deg", "slip_fr_deg", "slip_rl_deg", "slip_rr_deg"),
+                    np.asarray(ref.slip_angle_deg).T, strict=True))  # fmt: skip
+    for k, name in enumerate(ode_jax.TELEMETRY_FIELDS):
+        want = slip[name] if name in slip else np.asarray(getattr(ref, name))
+        np.testing.assert_allclose(jax_tel[:, k], want, rtol=0,
+                                   atol=TELEMETRY_ATOL.get(name, 1e-9), err_msg=name)  # fmt: skip
+    assert np.abs(jax_tel[:, 14]).max() > 0.99  # some front tyres at their capacity

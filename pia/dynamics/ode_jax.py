@@ -6,7 +6,7 @@ Same equations, same order, same low-speed regularisation and clipping as the Nu
 1-3 m/s kinematic blend, C.3 static + aero loads, C.4 Magic Formula with E inside the sine,
 C.5 drivetrain, C.6 drag / ramped brakes / capacity clip, C.7 friction ellipse, C.1 rigid
 body, RK4 with two 20 ms substeps per 25 Hz period and the stop guard. Tested equal to the
-NumPy spec in float64 (tests/test_sysid_ode_jax.py).
+NumPy spec in float64 (tests/test_ode_jax.py).
 
 Parameters are a pytree (`OdeParams`) rather than the frozen, hashable CarParams, so the
 system identification (pia/sysid/fit.py) can take gradients with respect to them.
@@ -126,10 +126,24 @@ def magic_formula(alpha_rad: jax.Array, tyre: jax.Array, peak: jax.Array) -> jax
     return peak * jnp.sin(c * jnp.arctan(phi)) + sv
 
 
-def derivatives_t(p: OdeParams, x: jax.Array, c: Controls) -> jax.Array:
-    """xdot (..., 6) of Appendix C at x (..., 6) under prepared controls (C.2-C.7, then C.1)."""
+class AxleForces(NamedTuple):
+    """The forces of C.2-C.7 at one state (what C.1 and the telemetry read), batch-shaped."""
+
+    alpha_f: jax.Array  # C.2 regularised slip angles, rad
+    alpha_r: jax.Array
+    w: jax.Array  # kinematic blend weight (1 above kin_hi_mps)
+    drag: jax.Array  # C.6, N
+    fx_f: jax.Array  # after the capacity clip and the friction ellipse, N
+    fy_f: jax.Array  # after the ellipse, before the fade by w, N
+    fx_r: jax.Array
+    fy_r: jax.Array
+    cap_yf: jax.Array  # front lateral capacity peak_f F_zf, N
+
+
+def axle_forces(p: OdeParams, x: jax.Array, c: Controls) -> AxleForces:
+    """C.2-C.7 at x (..., 6) under prepared controls."""
     ls = LOW_SPEED
-    psi, vx, vy, r = x[..., 2], x[..., 3], x[..., 4], x[..., 5]
+    vx, vy, r = x[..., 3], x[..., 4], x[..., 5]
     wheelbase = p.lf_m + p.lr_m
     # C.2 slip angles, restoring signs, |vx| floored (decisions 1, 7)
     vx_floor = jnp.maximum(jnp.abs(vx), ls.slip_floor_mps)
@@ -165,10 +179,17 @@ def derivatives_t(p: OdeParams, x: jax.Array, c: Controls) -> jax.Array:
     # C.7 friction ellipse per axle
     fx_f, fy_f = friction_ellipse(fx_f, fy_f, cap_xf, peak_f * fz_f)
     fx_r, fy_r = friction_ellipse(fx_r, fy_r, cap_xr, peak_r * fz_r)
-    # C.1 rigid body with the lateral forces faded in by w
-    fy_f, fy_r = w * fy_f, w * fy_r
-    front_x = fx_f * c.cos_delta - fy_f * c.sin_delta
-    front_y = fx_f * c.sin_delta + fy_f * c.cos_delta
+    return AxleForces(alpha_f, alpha_r, w, drag, fx_f, fy_f, fx_r, fy_r, peak_f * fz_f)
+
+
+def rigid_body(p: OdeParams, x: jax.Array, c: Controls, f: AxleForces) -> jax.Array:
+    """C.1: xdot (..., 6) from the axle forces, the lateral forces faded in by w."""
+    ls = LOW_SPEED
+    psi, vx, vy, r = x[..., 2], x[..., 3], x[..., 4], x[..., 5]
+    w = f.w
+    fy_f, fy_r = w * f.fy_f, w * f.fy_r
+    front_x = f.fx_f * c.cos_delta - fy_f * c.sin_delta
+    front_y = f.fx_f * c.sin_delta + fy_f * c.cos_delta
     cos_psi, sin_psi = jnp.cos(psi), jnp.sin(psi)
     r_kin = vx * c.r_kin_gain
     relax = (1.0 - w) * (1.0 / ls.kin_tau_s)  # kinematic relaxation below kin_hi_mps
@@ -178,12 +199,44 @@ def derivatives_t(p: OdeParams, x: jax.Array, c: Controls) -> jax.Array:
             vx * cos_psi - vy * sin_psi,
             vx * sin_psi + vy * cos_psi,
             r,
-            (drag + fx_r + front_x) * inv_m + vy * r,
+            (f.drag + f.fx_r + front_x) * inv_m + vy * r,
             (fy_r + front_y) * inv_m - vx * r + relax * (r_kin * p.lr_m - vy),
             (front_y * p.lf_m - fy_r * p.lr_m) * (1.0 / p.iz_kgm2) + relax * (r_kin - r),
         ],
         axis=-1,
     )
+
+
+def derivatives_t(p: OdeParams, x: jax.Array, c: Controls) -> jax.Array:
+    """xdot (..., 6) of Appendix C at x (..., 6) under prepared controls (C.2-C.7, then C.1)."""
+    return rigid_body(p, x, c, axle_forces(p, x, c))
+
+
+TELEMETRY_FIELDS = ("x_m", "y_m", "yaw_rad", "vx_mps", "vy_mps", "yaw_rate_radps", "ax_g",
+                    "ay_g", "rpm", "gear", "slip_fl_deg", "slip_fr_deg", "slip_rl_deg",
+                    "slip_rr_deg", "force_feedback", "steer_wheel_deg")  # fmt: skip
+"""The columns of `telemetry_t`, as pia.dynamics.protocol.Telemetry (slip angles split)."""
+
+
+def telemetry_t(p: OdeParams, x: jax.Array, u: jax.Array, grip: jax.Array) -> jax.Array:
+    """Telemetry (..., 16) at x under u (`TELEMETRY_FIELDS`), as the NumPy ODE's
+    `BicycleDynamics.telemetry`: accelerations from C.1, rpm from C.5, the force-feedback
+    proxy w F_yf / (peak_f F_zf) clipped to [-1, 1], the regularised slip angles."""
+    c = prepare_controls(p, u, grip)
+    f = axle_forces(p, x, c)
+    xdot = rigid_body(p, x, c, f)
+    vx, vy, r = x[..., 3], x[..., 4], x[..., 5]
+    ax, ay = xdot[..., 3] - r * vy, xdot[..., 4] + vx * r
+    n_gears = p.gear_ratios.shape[0]
+    gear = jnp.clip(jnp.rint(u[..., 3]), 1, n_gears)
+    alpha_f, alpha_r = jnp.rad2deg(f.alpha_f), jnp.rad2deg(f.alpha_r)
+    ffb = jnp.clip(f.w * f.fy_f / (f.cap_yf + LOW_SPEED.eps_n), -1.0, 1.0)
+    return jnp.stack(
+        [x[..., 0], x[..., 1], x[..., 2], vx, vy, r, ax / p.gravity_mps2, ay / p.gravity_mps2,
+         jnp.clip(vx * c.rpm_per_mps, p.rpm_min, p.rpm_max), gear, alpha_f, alpha_f, alpha_r,
+         alpha_r, ffb, jnp.rad2deg(c.delta_rad * p.steer_ratio)],
+        axis=-1,
+    )  # fmt: skip
 
 
 def friction_ellipse(fx, fy, cap_x, cap_y):
@@ -235,6 +288,16 @@ def step(p: OdeParams | CarParams, x, u, grip=1.0) -> np.ndarray:
     p = from_car(p) if isinstance(p, CarParams) else p
     with jax.enable_x64(True):
         return np.asarray(_step_jit(p, _f64(x), _f64(u), _f64(grip)))
+
+
+_telemetry_jit = jax.jit(telemetry_t)
+
+
+def telemetry(p: OdeParams | CarParams, x, u, grip=1.0) -> np.ndarray:
+    """Telemetry (..., 16) at x under u (`TELEMETRY_FIELDS`), float64 NumPy."""
+    p = from_car(p) if isinstance(p, CarParams) else p
+    with jax.enable_x64(True):
+        return np.asarray(_telemetry_jit(p, _f64(x), _f64(u), _f64(grip)))
 
 
 def rollout(p: OdeParams | CarParams, x0, u, grip=1.0) -> np.ndarray:
