@@ -20,8 +20,9 @@ and `reset` with the same seeds gives the same state.
 
 `RacingCore` is the thin mutable wrapper (it holds `params` and `state` and calls these
 functions); `RacingEnv` (racing.py) is it with N = 1 and `RacingVectorEnv` (vector.py) with
-N, so the vector env equals N single envs by construction. reference/env.md, "The pure
-core", has the params, the state and the wrappers.
+N, so the vector env equals N single envs by construction (bit for bit up to 8 cars, where
+both run the fast layer; above, to its tolerances: reference/env.md, "The fast layer of a
+step"). reference/env.md, "The pure core", has the params, the state and the wrappers.
 """
 
 from __future__ import annotations
