@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pia.track.corridor import GATE_TOL_M
+from pia.track.corridor import GATE_TOL_M, _hit  # the ray/segment test, shared (jnp)
 
 FUSED_MAX_CARS = 8
 """Largest batch the env core hands to the fused queries by default: above it the batched
@@ -125,18 +125,6 @@ def _locate(c: _Curve, x, y, s, max_step_m: float = 30.0):
 def _widths(t: _Tables, s):
     x = jnp.mod(s, t.width_period)
     return jnp.interp(x, t.widths_xp, t.width_left), jnp.interp(x, t.widths_xp, t.width_right)
-
-
-def _hit(ox, oy, dx, dy, ax, ay, bx, by):
-    """corridor._hit: ray parameter where o + t d meets segment a-b, +inf if it misses."""
-    ex, ey = bx - ax, by - ay
-    den = dx * ey - dy * ex
-    wx, wy = ax - ox, ay - oy
-    safe = jnp.where(jnp.abs(den) < 1e-12, 1e-12, den)
-    t = (wx * ey - wy * ex) / safe
-    u = (wx * dy - wy * dx) / safe
-    ok = (jnp.abs(den) >= 1e-12) & (u >= -1e-6) & (u <= 1.0 + 1e-6)
-    return jnp.where(ok, t, jnp.inf)
 
 
 def _start_quads(t: _Tables, x, y, dx, dy, quad):
