@@ -145,12 +145,22 @@ class SpyDynamics:
 def test_the_dynamics_step_with_the_surface_grip_times_the_scale():
     spy = SpyDynamics()
     cfg = EnvConfig(surface="dusty", start="random", grip_scale_range=RANGE)
-    core = make_core(4, "oval", spy, None, cfg)
+    core = make_core(4, "oval", spy, None, cfg, queries="reference")  # the spec's step call
     core.seed([0, 1, 2, 3])
     core.reset()
     core.step(np.zeros((4, 3)))
     np.testing.assert_array_equal(spy.grips[-1], 0.86 * core.grip_scale())  # B.2's dusty
     assert len(set(spy.grips[-1])) == 4
+    # the fast layer (the fused step) runs the same grips: the same states to rounding
+    fast = make_core(4, "oval", "ode", None, cfg)
+    assert fast.params.fused_step is not None
+    fast.seed([0, 1, 2, 3])
+    fast.reset()
+    fast.step(np.zeros((4, 3)))
+    for _ in range(20):
+        core.step(np.full((4, 3), 0.5))
+        fast.step(np.full((4, 3), 0.5))
+    np.testing.assert_allclose(fast.state.dyn, core.state.dyn, atol=1e-9, rtol=0)
 
 
 def test_low_grip_lowers_the_peak_lateral_acceleration_in_proportion():
