@@ -156,7 +156,10 @@ EXPERIMENTS: dict[str, Experiment] = {
             replace(_row("pia-ac", "Table 9", model="AC ONLY"), label="AC ONLY"),
             Row("LOW AC", "pia", Data(sim="1T"), paper=("Table 9", "LOW AC")),
             replace(_row("pia", "Table 9", model="LOW ODE"), label="LOW ODE"),
-        ), (_SIL,)),
+        ), (_SIL,
+            # beyond the paper's Table 9 (Silverstone only): the oval, where pretrained
+            # agents lap at CPU scale (rq1), so SCRATCH has something to be compared with
+            _builtin("oval", paper="IND"))),
         Experiment("ablations", "Table 10 (F.4, F.5): ODE signal, sub-task id, uncertainty", (
             replace(_row("pia-ac", "Table 10", model="No ODE (AC)"), label="No ODE (AC)"),
             replace(_row("pia", "Table 10", model="ODE G only"), label="ODE G only",
