@@ -258,7 +258,8 @@ all of a step's queries of up to FUSED_MAX_CARS cars (pia.track.fused, equal to 
 at a stated tolerance);
 'reference', the track's NumPy/JAX queries one by one (the spec); 'auto', fused for up to
 FUSED_MAX_CARS cars on a pia.track.Track (where one call per step is what a car costs),
-else reference."""
+else reference. The fused program compiles on an env's first step (seconds, once per
+process and track): 'reference' for a script of a few steps."""
 
 
 def _fused_queries(track, num_cars: int, queries: str):

@@ -32,7 +32,7 @@ FUSED_MAX_CARS = 8
 kernels' per-call cost is spread over enough cars (bench/bench_env.py measures both)."""
 MAX_QUADS = 256
 """Corridor quads a ray may cross (as Corridor.ray_distances)."""
-QUADS_PER_TRIP = 8
+QUADS_PER_TRIP = 4
 """Quads walked per trip of the walk's loop (unrolled: on a CPU a loop trip costs more than
 the arithmetic of one quad; a ray that ends mid-trip just stops changing)."""
 NEWTON_ITERATIONS = 3
@@ -101,23 +101,27 @@ def _index(c: _Curve, s):
 
 
 def _locate(c: _Curve, x, y, s, max_step_m: float = 30.0):
-    """ClosedCurve.locate: (s, offset) of points (x, y) from the start s."""
-    offset = jnp.zeros_like(x)
-    for it in range(NEWTON_ITERATIONS + 1):
+    """ClosedCurve.locate: (s, offset) of points (x, y) from the start s: NEWTON_ITERATIONS
+    Newton steps (a loop: a smaller program to compile), then the offset at the result."""
+
+    def frame(s):  # foot point, unit tangent and curvature at s (linear on the grid)
         i, j, f = _index(c, s)
         a, b = c.table[i], c.table[j]  # (..., 4) each
         cx = a[..., 0] + f * (b[..., 0] - a[..., 0])
         cy = a[..., 1] + f * (b[..., 1] - a[..., 1])
         h = _wrap(a[..., 2] + f * _wrap(b[..., 2] - a[..., 2]))
-        tx, ty = jnp.cos(h), jnp.sin(h)
-        ex, ey = x - cx, y - cy
+        return x - cx, y - cy, jnp.cos(h), jnp.sin(h), a[..., 3] + f * (b[..., 3] - a[..., 3])
+
+    def newton(_, s):
+        ex, ey, tx, ty, kappa = frame(s)
         offset = tx * ey - ty * ex
-        if it == NEWTON_ITERATIONS:
-            break
         along = tx * ex + ty * ey
-        kappa = a[..., 3] + f * (b[..., 3] - a[..., 3])
         metric = jnp.maximum(1.0 - kappa * offset, 0.2)
-        s = jax.lax.optimization_barrier(s + jnp.clip(along / metric, -max_step_m, max_step_m))
+        return s + jnp.clip(along / metric, -max_step_m, max_step_m)
+
+    s = jax.lax.fori_loop(0, NEWTON_ITERATIONS, newton, s)
+    ex, ey, tx, ty, _ = frame(s)
+    offset = tx * ey - ty * ex
     s = jnp.mod(s, c.length)
     return jnp.where(s >= c.length, 0.0, s), offset
 
