@@ -254,12 +254,12 @@ def _frozen(a) -> np.ndarray:
 
 QUERIES = ("auto", "fused", "reference")
 """How a step asks the track (`make_params(queries=...)`): 'fused', one jitted call for
-all of a step's queries of up to FUSED_MAX_CARS cars (pia.track.fused, equal to the spec
-at a stated tolerance);
-'reference', the track's NumPy/JAX queries one by one (the spec); 'auto', fused for up to
-FUSED_MAX_CARS cars on a pia.track.Track (where one call per step is what a car costs),
-else reference. The fused program compiles on an env's first step (seconds, once per
-process and track): 'reference' for a script of a few steps."""
+all of a step's queries of up to FUSED_MAX_CARS cars (pia.track.fused, equal to the spec at
+a stated tolerance; with the dynamics' period too where it has a JAX model); 'reference',
+the track's NumPy/JAX queries one by one (the spec); 'auto', fused for up to FUSED_MAX_CARS
+cars on a pia.track.Track (where one call per step is what a car costs), else reference.
+The fused program compiles on an env's first step (seconds, once per process and track):
+'reference' for a script of a few steps."""
 
 
 def _fused_queries(track, num_cars: int, queries: str):
@@ -279,12 +279,13 @@ def _fused_queries(track, num_cars: int, queries: str):
         )
     if queries == "reference" or not supported or num_cars > FUSED_MAX_CARS:
         return None
-    cache = track.__dict__.setdefault("_fused_queries", {})  # tables built once per track
-    if "env" not in cache:
-        cache["env"] = FusedQueries(
+    cached = track.__dict__.get("_fused_queries")  # the device tables, built once per track
+    if cached is None:
+        cached = FusedQueries(
             track, ob.RAY_ANGLES_RAD, ob.MAX_RAY_M, ob.CURVATURE_AHEAD_M, WHEEL_TEST_MARGIN_M
         )
-    return cache["env"]
+        track.__dict__["_fused_queries"] = cached
+    return cached
 
 
 def make_params(
