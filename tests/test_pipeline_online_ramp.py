@@ -33,3 +33,22 @@ def test_the_default_leaves_config_json_and_digests_as_before():
         10_000
     )
     assert config_digest(ramped) != config_digest(base)
+
+
+@pytest.mark.slow  # a whole smoke run (~1-4 min): the unit tests above hold the formula
+def test_a_run_with_a_ramp_samples_and_logs_the_growing_share(tmp_path):
+    """End to end (smoke preset): each episode's updates draw the share online_share gives
+    for B_online's transitions then, and metrics.jsonl says which."""
+    import cli
+    from pia.pipeline.finetune import finetune_summaries
+    from pia.pipeline.rundir import RunDir
+
+    run_dir = tmp_path / "r"
+    argv = ["run", "--preset", "smoke", "--run-dir", str(run_dir), "--finetune.episodes", "2",
+            "--finetune.online_ramp_steps", "1000"]  # fmt: skip
+    assert cli.main(argv) == 0
+    lines = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    logged = [x["finetune/online_share"] for x in lines if "finetune/online_share" in x]
+    steps = [s["episode_steps"] for s in finetune_summaries(RunDir(run_dir))]
+    want = [online_share(0.5, 1000, sum(steps[: k + 1])) for k in range(len(steps))]
+    assert logged == pytest.approx(want) and logged[0] < logged[1] < 0.5
