@@ -90,11 +90,12 @@ def test_table_9_scratch_row_runs_in_the_synthetic_experiment(tmp_path):
     from pia.experiments.definitions import EXPERIMENTS
     from pia.experiments.plan import make_plan
 
-    plan = make_plan(EXPERIMENTS["synthetic"], tmp_path, seeds=1)
+    experiment = EXPERIMENTS["synthetic"]
+    plan = make_plan(experiment, tmp_path, seeds=1)
     scratch = [c for c in plan.cells if c.kind == "run" and c.row == "SCRATCH"]
-    assert len(scratch) == 1
-    (cell,) = scratch
-    assert cell.needs == () and cell.after == ()
-    argv = list(cell.argv)
-    assert argv[argv.index("--method") + 1] == "tdmpc2-scratch"
-    assert "--reuse-pretrained" not in argv
+    assert len(scratch) == len(experiment.tasks) == 2  # sequoia (the paper's) and the oval
+    for cell in scratch:
+        assert cell.needs == () and cell.after == ()  # no datasets, no shared stage B
+        argv = list(cell.argv)
+        assert argv[argv.index("--method") + 1] == "tdmpc2-scratch"
+        assert "--reuse-pretrained" not in argv
