@@ -10,6 +10,7 @@ import pytest
 from pia.commands import main
 from pia.dynamics.ode import OdeDynamics
 from pia.dynamics.target import scenarios as sc
+from pia.jax_x64 import x64
 from pia.params import F3, Pacejka
 from pia.sysid import fit as F
 from pia.sysid import params_file as pf
@@ -47,9 +48,8 @@ def synthetic_episodes(car, seed: int, n: int = 6, steps: int = 100) -> list[Epi
 
 
 def test_theta_mapping_round_trips():
-    import jax
 
-    with jax.enable_x64(True):  # as inside fit(): outside, JAX would compute in float32
+    with x64():  # as inside fit(): outside, JAX would compute in float32
         _round_trips()
 
 
@@ -132,7 +132,7 @@ def test_fd_hessian_equals_jax_hessian():
 
     cfg = dataclasses.replace(CFG, window_steps=4, batch_windows=8)
     w = F.make_windows(synthetic_episodes(TRUE_CAR, 2, n=2, steps=40), cfg)
-    with jax.enable_x64(True):
+    with x64():
         obj = F.Objective(F3, cfg.batch_windows)
         theta = F.nominal_theta(F3)
         H, _ = F.hessian(obj, theta, w)

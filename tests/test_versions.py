@@ -87,3 +87,15 @@ def test_import_fails_with_an_installed_unsupported_version(tmp_path):
     env[pia.SKIP_CHECK_ENV] = "1"
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
+
+
+def test_float64_scope_works_on_this_jax_and_is_restored():
+    """pia.jax_x64.x64 on every supported JAX (0.5 has no jax.enable_x64): float64 inside,
+    the agents' float32 outside again."""
+    import jax.numpy as jnp
+
+    from pia.jax_x64 import x64
+
+    with x64():
+        assert jnp.asarray(1.0).dtype == jnp.float64
+    assert jnp.asarray(1.0).dtype == jnp.float32

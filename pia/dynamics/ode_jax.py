@@ -11,7 +11,7 @@ NumPy spec in float64 (tests/test_ode_jax.py).
 Parameters are a pytree (`OdeParams`) rather than the frozen, hashable CarParams, so the
 system identification (pia/sysid/fit.py) can take gradients with respect to them.
 Everything is float64: call the public functions as they are (each enters a scoped
-`jax.enable_x64(True)`; no global flag changes), or `_step`/`_rollout` inside such a scope.
+`pia.jax_x64.x64()`; no global flag changes), or `_step`/`_rollout` inside such a scope.
 State x (..., 6) = [X_m, Y_m, psi_rad, vx_mps, vy_mps, r_radps]; control u (..., 4) =
 [delta_cmd_rad, throttle, brake, gear]; batch axes broadcast.
 """
@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pia.dynamics._car import LOW_SPEED, RPM_PER_RADPS, SUBSTEP_DT_S, SUBSTEPS
+from pia.jax_x64 import x64
 from pia.params import CarParams
 
 
@@ -286,7 +287,7 @@ _rollout_jit = jax.jit(_rollout)
 def step(p: OdeParams | CarParams, x, u, grip=1.0) -> np.ndarray:
     """x after one control period, float64 NumPy (..., 6). p: OdeParams or CarParams."""
     p = from_car(p) if isinstance(p, CarParams) else p
-    with jax.enable_x64(True):
+    with x64():
         return np.asarray(_step_jit(p, _f64(x), _f64(u), _f64(grip)))
 
 
@@ -296,14 +297,14 @@ _telemetry_jit = jax.jit(telemetry_t)
 def telemetry(p: OdeParams | CarParams, x, u, grip=1.0) -> np.ndarray:
     """Telemetry (..., 16) at x under u (`TELEMETRY_FIELDS`), float64 NumPy."""
     p = from_car(p) if isinstance(p, CarParams) else p
-    with jax.enable_x64(True):
+    with x64():
         return np.asarray(_telemetry_jit(p, _f64(x), _f64(u), _f64(grip)))
 
 
 def rollout(p: OdeParams | CarParams, x0, u, grip=1.0) -> np.ndarray:
     """Open-loop states (T + 1, ..., 6) under recorded controls u (T, ..., 4), float64 NumPy."""
     p = from_car(p) if isinstance(p, CarParams) else p
-    with jax.enable_x64(True):
+    with x64():
         return np.asarray(_rollout_jit(p, _f64(x0), _f64(u), _f64(grip)))
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from pia.dynamics import ode_jax
 from pia.dynamics.protocol import Telemetry
+from pia.jax_x64 import x64
 from pia.track.fused import FusedQueries, StepQueries, pad_cars, step_queries
 
 _TEL = {name: k for k, name in enumerate(ode_jax.TELEMETRY_FIELDS)}
@@ -38,7 +39,7 @@ class FusedStep:
 
     def __init__(self, dynamics, queries: FusedQueries):
         self.queries = queries
-        with jax.enable_x64(True):
+        with x64():
             self.params = jax.tree.map(jnp.asarray, dynamics.jax_model())
 
     @staticmethod
@@ -51,7 +52,7 @@ class FusedStep:
         states x (N, 6) under controls u (N, 4) on grips (N,), searched from s_hint_m (N,)."""
         n = x.shape[0]
         args = [pad_cars(np.asarray(a, np.float64)) for a in (x, u, grip, s_hint_m)]
-        with jax.enable_x64(True):
+        with x64():
             out = _fused_step(self.params, self.queries.tables, *args,
                               np.asarray(wheel_body_m, np.float64))  # fmt: skip
             out = np.asarray(out)[:n]

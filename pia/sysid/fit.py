@@ -25,6 +25,7 @@ import numpy as np
 import optax
 
 from pia.dynamics import ode_jax
+from pia.jax_x64 import x64
 from pia.params import CarParams, Pacejka
 from pia.sysid.telemetry import Episode
 
@@ -257,7 +258,7 @@ def fit(base: CarParams, train: Windows, val: Windows, cfg: FitConfig, log=print
     """Adam on z = logit(theta) from the nominal car; returns the best-on-validation iterate
     with its Hessian uncertainty. Raises FitNotConverged (non-finite loss, or validation loss
     not improved by cfg.min_val_improvement)."""
-    with jax.enable_x64(True):
+    with x64():
         return _fit(base, train, val, cfg, log)
 
 

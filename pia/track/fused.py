@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pia.jax_x64 import x64
 from pia.track.corridor import GATE_TOL_M, _hit  # the ray/segment test, shared (jnp)
 
 FUSED_MAX_CARS = 8
@@ -256,7 +257,7 @@ class FusedQueries:
                                 track.length_m)  # fmt: skip
         rl, cor = track.raceline, track.corridor
         f64 = partial(jnp.asarray, dtype=jnp.float64)
-        with jax.enable_x64(True):
+        with x64():
             self.tables = _Tables(
                 center=_curve(track.centerline), line=_curve(rl.curve),
                 widths_xp=f64(widths.xp), width_left=f64(widths.fps[0]),
@@ -280,7 +281,7 @@ class FusedQueries:
         wheels at `wheel_body_m` (P, 2) in the body frame (forward, left), m."""
         cars = np.stack([x_m, y_m, yaw_rad, s_hint_m]).astype(np.float64)
         n = cars.shape[1]
-        with jax.enable_x64(True):
+        with x64():
             out = _queries(self.tables, pad_cars(cars, axis=1), np.asarray(wheel_body_m, float))
             return self.unpack(np.asarray(out)[:n])
 

@@ -38,6 +38,7 @@ from pia.dynamics.target.model import (
     unpack,
 )
 from pia.dynamics.target.params import TARGET, TargetParams
+from pia.jax_x64 import x64
 from pia.params import F3, CarParams
 
 BACKENDS = ("numpy", "jax")
@@ -258,7 +259,6 @@ class TargetDynamics:
     def _step_jax(self, state: np.ndarray, u: Command) -> np.ndarray:
         """Jitted step. The batch is padded (repeating row 0) to the next power of two, so
         an env stepping varying subsets of cars compiles at most log2(N) + 1 shapes."""
-        import jax
 
         n = state.shape[0]
         padded = 1 << max(n - 1, 0).bit_length()
@@ -266,7 +266,7 @@ class TargetDynamics:
             rows = np.concatenate([np.arange(n), np.zeros(padded - n, dtype=np.int64)])
             state = state[rows]
             u = Command(*(a[rows] for a in u))
-        with jax.enable_x64(True):
+        with x64():
             out, snap = _jitted_step(self.params, self.target_params)(state, np.stack(u, 1))
             out, snap = np.asarray(out)[:n], np.asarray(snap)[:n]
         # telemetry of the new state comes with the step; `telemetry` reuses it only for a
@@ -278,7 +278,7 @@ class TargetDynamics:
 @functools.lru_cache(maxsize=8)
 def _jitted_step(params: CarParams, target_params: TargetParams):
     """step_state under jax.jit for one car (shared by all instances: compiled once per
-    batch shape). Call it inside `jax.enable_x64(True)`."""
+    batch shape). Call it inside `pia.jax_x64.x64()`."""
     import jax
     import jax.numpy as jnp
 
