@@ -28,6 +28,7 @@ step"). reference/env.md, "The pure core", has the params, the state and the wra
 from __future__ import annotations
 
 import dataclasses
+import functools
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -224,6 +225,11 @@ class EnvParams:
 
     dt_s = CONTROL_DT_S
     """Control period, s (25 Hz)."""
+
+    @functools.cached_property
+    def wheel_body_m(self) -> np.ndarray:
+        """(4, 2) body-frame wheel centres of `car` on cfg.track_width_m (`wheel_body`)."""
+        return wheel_body(self.car.lf_m, self.car.lr_m, self.cfg.track_width_m)
 
     @property
     def low_steps(self) -> int:
@@ -690,9 +696,7 @@ def _fused_period(params: EnvParams, st: _Draft, idx, control: np.ndarray, g: np
     is not finite is recomputed by the dynamics itself, which names what is wrong."""
     if params.fused_step is None:
         return None
-    car = params.car
-    body = wheel_body(car.lf_m, car.lr_m, params.cfg.track_width_m)
-    dyn, tel, q = params.fused_step(st.dyn[idx], control, g, st.s_m[idx], body)
+    dyn, tel, q = params.fused_step(st.dyn[idx], control, g, st.s_m[idx], params.wheel_body_m)
     if not np.isfinite(dyn).all():
         st.dyn[idx] = bucketed(params.dynamics.step, (st.dyn[idx], control, g))
         return None
@@ -723,8 +727,7 @@ def _observe(
     st.tel = _with_telemetry(st.tel, idx, tel, params.num_cars)
     car = params.car
     if q is None and params.fused is not None and not first:  # fast: one call
-        body = wheel_body(car.lf_m, car.lr_m, cfg.track_width_m)
-        q = params.fused(tel.x_m, tel.y_m, tel.yaw_rad, st.s_m[idx], body)  # padded there
+        q = params.fused(tel.x_m, tel.y_m, tel.yaw_rad, st.s_m[idx], params.wheel_body_m)
     if q is not None:
         s_new, center_offset, rl_s, rl_offset = q.s_m, q.center_offset_m, q.raceline_s_m, \
             q.raceline_offset_m  # fmt: skip

@@ -293,6 +293,39 @@ def _hit(ox, oy, dx, dy, ax, ay, bx, by, xp=jnp):
     return xp.where(ok, t, xp.inf)
 
 
+def walk_quad(rays, q, q1, g, gate0, gate1, t_in, active, result, max_range):
+    """One quad of the corridor walk (jnp), for the float32 kernel below and the fused
+    float64 layer (pia/track/fused.py): rays (ox, oy, dx, dy) in quads q (next gate q1 of
+    g), the quad's gates gate0 / gate1 as (left x, y, right x, y); the ray parameter where
+    each active ray entered (t_in) and the results so far. Returns (q, t_in, still walking,
+    result): a ray ends at a border, at max_range or at a numerical dead end (where it is)."""
+    lx0, ly0, rx0, ry0 = gate0
+    lx1, ly1, rx1, ry1 = gate1
+    eps = 1e-4
+    t_left = _hit(*rays, lx0, ly0, lx1, ly1)
+    t_right = _hit(*rays, rx0, ry0, rx1, ry1)
+    t_fwd = _hit(*rays, lx1, ly1, rx1, ry1)
+    t_back = _hit(*rays, lx0, ly0, rx0, ry0)
+    big = jnp.inf
+    t_border = jnp.minimum(
+        jnp.where(t_left > t_in - eps, t_left, big),
+        jnp.where(t_right > t_in - eps, t_right, big),
+    )
+    t_fwd = jnp.where(t_fwd > t_in + eps, t_fwd, big)
+    t_back = jnp.where(t_back > t_in + eps, t_back, big)
+    t_gate = jnp.minimum(t_fwd, t_back)
+    exit_border = t_border <= t_gate
+    t_exit = jnp.minimum(t_border, t_gate)
+    lost = ~jnp.isfinite(t_exit)  # numerical dead end: report where the ray is
+    finished = active & (exit_border | lost | (t_exit >= max_range))
+    result = jnp.where(finished, jnp.where(lost, t_in, t_exit), result)
+    forward = t_fwd <= t_back
+    go = active & ~finished
+    q = jnp.where(go, jnp.where(forward, q1, jnp.mod(q - 1, g)), q)
+    t_in = jnp.where(go, t_exit, t_in)
+    return q, t_in, go, result
+
+
 @partial(jax.jit, static_argnames=("max_quads",))
 def _walk(left, right, g, ox, oy, dx, dy, quad, t_start, max_range, max_quads: int):
     """Walk every ray through at most max_quads quads: (quad, t, still walking, result)."""
@@ -304,33 +337,10 @@ def _walk(left, right, g, ox, oy, dx, dy, quad, t_start, max_range, max_quads: i
     def body(state):
         it, q, t_in, active, result = state
         q1 = jnp.mod(q + 1, g)
-        lx0, ly0 = left[q, 0], left[q, 1]
-        lx1, ly1 = left[q1, 0], left[q1, 1]
-        rx0, ry0 = right[q, 0], right[q, 1]
-        rx1, ry1 = right[q1, 0], right[q1, 1]
-        eps = 1e-4
-        t_left = _hit(ox, oy, dx, dy, lx0, ly0, lx1, ly1)
-        t_right = _hit(ox, oy, dx, dy, rx0, ry0, rx1, ry1)
-        t_fwd = _hit(ox, oy, dx, dy, lx1, ly1, rx1, ry1)
-        t_back = _hit(ox, oy, dx, dy, lx0, ly0, rx0, ry0)
-        big = jnp.inf
-        t_border = jnp.minimum(
-            jnp.where(t_left > t_in - eps, t_left, big),
-            jnp.where(t_right > t_in - eps, t_right, big),
-        )
-        t_fwd = jnp.where(t_fwd > t_in + eps, t_fwd, big)
-        t_back = jnp.where(t_back > t_in + eps, t_back, big)
-        t_gate = jnp.minimum(t_fwd, t_back)
-        exit_border = t_border <= t_gate
-        t_exit = jnp.minimum(t_border, t_gate)
-        lost = ~jnp.isfinite(t_exit)  # numerical dead end: report where the ray is
-        finished = active & (exit_border | lost | (t_exit >= max_range))
-        result = jnp.where(finished, jnp.where(lost, t_in, t_exit), result)
-        forward = t_fwd <= t_back
-        go = active & ~finished
-        q = jnp.where(go, jnp.where(forward, q1, jnp.mod(q - 1, g)), q)
-        t_in = jnp.where(go, t_exit, t_in)
-        return it + 1, q, t_in, go, result
+        gate0 = (left[q, 0], left[q, 1], right[q, 0], right[q, 1])
+        gate1 = (left[q1, 0], left[q1, 1], right[q1, 0], right[q1, 1])
+        rays = (ox, oy, dx, dy)
+        return it + 1, *walk_quad(rays, q, q1, g, gate0, gate1, t_in, active, result, max_range)
 
     state = (0, quad, t_start, jnp.ones_like(ox, dtype=bool), jnp.zeros_like(ox) + max_range)
     _, q, t_in, active, result = jax.lax.while_loop(cond, body, state)

@@ -7,7 +7,9 @@ and how many wheels are off the track (`Track.contains`, through the env's margi
 In NumPy (the spec of each query, pia/track/geometry.py, curves.py, corridor.py) a single car
 pays NumPy's per-call overhead ~1,500 times a step (~5 ms); the batched JAX kernels pay one
 dispatch per kernel call, and the ray walk several. Here the same formulas, in the same
-order, run as one XLA program per step in float64, so one car costs one dispatch.
+order, run as one XLA program per step in float64, so one car costs one dispatch; the Newton
+projection and the curvature look-ahead are pia.track.kernels' own functions and each quad
+of the walk is corridor.walk_quad, inlined into this program.
 
 Equal to the spec (tests/test_track_fused.py): projection, curvature and wheel counts to
 float64 rounding (1e-9 m), rays to 1e-6 m of `walk_numpy`, the float64 NumPy walk (the
@@ -26,7 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from pia.jax_x64 import x64
-from pia.track.corridor import GATE_TOL_M, _hit  # the ray/segment test, shared (jnp)
+from pia.track import kernels
+from pia.track.corridor import GATE_TOL_M, walk_quad
 
 FUSED_MAX_CARS = 8
 """Largest batch the env core hands to the fused queries by default: above it the batched
@@ -57,7 +60,11 @@ class StepQueries(NamedTuple):
 
 
 class _Curve(NamedTuple):
-    table: jax.Array  # (M, 4) rows [x, y, heading, curvature]: one gather per grid index
+    """A ClosedCurve's grid as pia.track.kernels' jitted queries take it (float64 here)."""
+
+    xy: jax.Array  # (M, 2)
+    heading: jax.Array  # (M,)
+    kappa: jax.Array  # (M,)
     length: jax.Array  # ()
 
 
@@ -83,48 +90,17 @@ class _Tables(NamedTuple):
 
 
 def _curve(c) -> _Curve:
-    table = np.column_stack([c.xy, c.heading_rad, c.curvature_1pm])
-    return _Curve(jnp.asarray(table, jnp.float64), jnp.asarray(c.length_m, jnp.float64))
+    arrays = (c.xy, c.heading_rad, c.curvature_1pm, c.length_m)
+    return _Curve(*(jnp.asarray(a, jnp.float64) for a in arrays))
 
 
 # -- the spec's formulas, in jnp (names as in curves.py, geometry.py, corridor.py) ---------
-def _wrap(a):
-    return (a + jnp.pi) % (2.0 * jnp.pi) - jnp.pi
-
-
-def _index(c: _Curve, s):
-    m = c.table.shape[0]
-    u = jnp.mod(s, c.length) / (c.length / m)
-    i = jnp.floor(u)
-    frac = u - i
-    i = jnp.mod(i.astype(jnp.int32), m)
-    return i, jnp.mod(i + 1, m), frac
-
-
-def _locate(c: _Curve, x, y, s, max_step_m: float = 30.0):
-    """ClosedCurve.locate: (s, offset) of points (x, y) from the start s: NEWTON_ITERATIONS
-    Newton steps (a loop: a smaller program to compile), then the offset at the result."""
-
-    def frame(s):  # foot point, unit tangent and curvature at s (linear on the grid)
-        i, j, f = _index(c, s)
-        a, b = c.table[i], c.table[j]  # (..., 4) each
-        cx = a[..., 0] + f * (b[..., 0] - a[..., 0])
-        cy = a[..., 1] + f * (b[..., 1] - a[..., 1])
-        h = _wrap(a[..., 2] + f * _wrap(b[..., 2] - a[..., 2]))
-        return x - cx, y - cy, jnp.cos(h), jnp.sin(h), a[..., 3] + f * (b[..., 3] - a[..., 3])
-
-    def newton(_, s):
-        ex, ey, tx, ty, kappa = frame(s)
-        offset = tx * ey - ty * ex
-        along = tx * ex + ty * ey
-        metric = jnp.maximum(1.0 - kappa * offset, 0.2)
-        return s + jnp.clip(along / metric, -max_step_m, max_step_m)
-
-    s = jax.lax.fori_loop(0, NEWTON_ITERATIONS, newton, s)
-    ex, ey, tx, ty, _ = frame(s)
-    offset = tx * ey - ty * ex
-    s = jnp.mod(s, c.length)
-    return jnp.where(s >= c.length, 0.0, s), offset
+def _locate(c: _Curve, x, y, s):
+    """ClosedCurve.locate of points (x, y) (any shape) from s: the kernels' Newton projection
+    (pia.track.kernels._locate, inlined into this program), in float64."""
+    pts = jnp.stack([x.reshape(-1), y.reshape(-1)], axis=-1)
+    s, offset = kernels._locate(*c, pts, s.reshape(-1), NEWTON_ITERATIONS)
+    return s.reshape(x.shape), offset.reshape(x.shape)
 
 
 def _widths(t: _Tables, s):
@@ -165,7 +141,7 @@ def _start_quads(t: _Tables, x, y, dx, dy, quad):
 
 def _walk(t: _Tables, ox, oy, dx, dy, quad):
     """corridor.walk_numpy (float64): distance of each ray to the first border."""
-    g, eps = t.gate_s.shape[0], 1e-4
+    g = t.gate_s.shape[0]
 
     def cond(state):
         it, _, _, active, _ = state
@@ -180,24 +156,10 @@ def _walk(t: _Tables, ox, oy, dx, dy, quad):
         it, q, t_in, active, result = state
         q1 = jnp.mod(q + 1, g)
         a, b = t.gates[q], t.gates[q1]  # this quad's gates: [left x, y, right x, y, ...]
-        args = (ox, oy, dx, dy)
-        t_left = _hit(*args, a[..., 0], a[..., 1], b[..., 0], b[..., 1])
-        t_right = _hit(*args, a[..., 2], a[..., 3], b[..., 2], b[..., 3])
-        t_fwd = _hit(*args, b[..., 0], b[..., 1], b[..., 2], b[..., 3])
-        t_back = _hit(*args, a[..., 0], a[..., 1], a[..., 2], a[..., 3])
-        t_border = jnp.minimum(jnp.where(t_left > t_in - eps, t_left, jnp.inf),
-                               jnp.where(t_right > t_in - eps, t_right, jnp.inf))  # fmt: skip
-        t_fwd = jnp.where(t_fwd > t_in + eps, t_fwd, jnp.inf)
-        t_back = jnp.where(t_back > t_in + eps, t_back, jnp.inf)
-        t_gate = jnp.minimum(t_fwd, t_back)
-        t_exit = jnp.minimum(t_border, t_gate)
-        lost = ~jnp.isfinite(t_exit)
-        finished = active & ((t_border <= t_gate) | lost | (t_exit >= t.max_ray))
-        result = jnp.where(finished, jnp.where(lost, t_in, t_exit), result)
-        go = active & ~finished
-        q = jnp.where(go, jnp.where(t_fwd <= t_back, q1, jnp.mod(q - 1, g)), q)
-        t_in = jnp.where(go, t_exit, t_in)
-        return it + 1, q, t_in, go, result
+        gate0 = (a[..., 0], a[..., 1], a[..., 2], a[..., 3])
+        gate1 = (b[..., 0], b[..., 1], b[..., 2], b[..., 3])
+        rays = (ox, oy, dx, dy)
+        return it + 1, *walk_quad(rays, q, q1, g, gate0, gate1, t_in, active, result, t.max_ray)
 
     init = (0, quad, jnp.zeros_like(ox), jnp.ones(ox.shape, bool), jnp.full_like(ox, t.max_ray))
     _, _, t_in, active, result = jax.lax.while_loop(cond, body, init)
@@ -224,8 +186,7 @@ def step_queries(t: _Tables, cars, wheel_body):
     rays = _walk(t, ox, oy, dx, dy, qr)
     rays = jnp.where(((d2 <= wl2) & (d2 >= -wr2))[:, None], rays, 0.0)
     # Track.raceline_curvature_ahead
-    i, j, f = _index(t.line, rs[:, None] + t.ahead[None, :])
-    curv = t.line.table[i, 3] + f * (t.line.table[j, 3] - t.line.table[i, 3])
+    curv = kernels._curvature_ahead(t.line.kappa, t.line.length, rs, t.ahead)
     # the env's wheel test (core._wheels_out): only cars near a border are tested
     c, sn = jnp.cos(yaw)[:, None], jnp.sin(yaw)[:, None]
     bx, by = wheel_body[:, 0][None], wheel_body[:, 1][None]
