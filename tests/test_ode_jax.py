@@ -2,27 +2,19 @@
 (pia/dynamics/ode_spec.py; the fast NumPy layer is held to the same spec by
 tests/test_ode_spec.py), float64, across random states and controls (STYLE.md #9)."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 
 from pia.dynamics import ode_jax, ode_spec
 from pia.dynamics.ode import OdeDynamics
-from pia.params import F3, Pacejka
+from pia.params import F3
+from tests.test_ode_spec import OTHER_CAR  # E, S_h, S_v non-zero on both axles
 
 # Tolerances: both are float64 evaluations of the same formulas in a different operation
 # order (rounding ~1e-16 relative); RK4 over 50 periods of a stable car amplifies that to
 # ~1e-13 m on positions of ~200 m. 1e-9 leaves room and still catches any formula change
 # (a 1e-6 change in one coefficient moves the state by > 1e-6).
 ATOL = np.array([1e-9, 1e-9, 1e-11, 1e-10, 1e-10, 1e-11])  # m, m, rad, m/s, m/s, rad/s
-
-OTHER_CAR = dataclasses.replace(
-    F3, drag_coeff=1.1, downforce_coeff=2.7, front_downforce_split=0.45,
-    tire_front=Pacejka(12.0, 1.5, 1.35, 0.2, 0.001, 0.0),
-    tire_rear=Pacejka(18.0, 1.1, 1.55, -0.3, 0.0, 0.002),
-    torque_map_nm=tuple(0.9 * t for t in F3.torque_map_nm), long_capacity_rear=1.4,
-)  # fmt: skip
 
 
 def random_batch(seed: int, n: int = 400):
