@@ -91,3 +91,71 @@ def test_cli_drive_smoke(capsys):
     assert rc == 1 and "track hazel" in out and "no lap completed" in out
     rc = main(["drive", "--track", "hazel", "--max-steps", "5", "--json"])
     assert rc == 1 and '"reason": "time_limit"' in capsys.readouterr().out
+
+
+def _first_steps(floor_m: float, steps: int):
+    """(held steering-wheel angle per step (steps,), final info) of the driver from the
+    oval's grid slot at rest (6.2 m right of the racing line) on the ODE."""
+    track = load_track("oval")
+    core = RacingCore(track, make_dynamics("ode"), 1, EnvConfig(start="line"))
+    driver = ReferenceDriver(track, DriverConfig(lookahead_floor_m=floor_m))
+    core.reset()
+    held = []
+    for _ in range(steps):
+        core.step(driver.act(core))
+        held.append(core.state.held[0, 0])
+    return np.array(held), core.info(0)
+
+
+def test_lookahead_floor_merges_from_the_grid_slot_instead_of_locking():
+    lock = EnvConfig().actions.steer_lock_deg
+    held, _ = _first_steps(0.0, 60)
+    # the default driver asks for full lock before the car has moved a metre
+    assert np.abs(held[:12]).max() == pytest.approx(lock)
+    held, info = _first_steps(15.0, 300)
+    # with a 15 m floor it merges: well under half lock, and it is still on track
+    assert np.abs(held).max() < 0.5 * lock
+    assert info["reason"] == "" and info["distance_m"] > 100.0
+
+
+def test_lookahead_floor_leaves_driving_above_its_speed_unchanged():
+    track = circle_track(80.0, 12.0)
+    core = RacingCore(track, make_dynamics("ode"), 2, EnvConfig())
+    base, floored = (
+        ReferenceDriver(track),
+        ReferenceDriver(track, DriverConfig(lookahead_floor_m=15.0)),
+    )
+    core.reset()
+    for _ in range(300):
+        core.step(base.act(core))
+    assert core.state.tel.speed_mps.min() > 20.0  # above (15 - 6) / 0.45 m/s
+    np.testing.assert_array_equal(base.controls(core), floored.controls(core))
+    # below it the floor lengthens the look-ahead: from the oval's grid slot at rest it
+    # asks for less steering towards the racing line
+    oval = load_track("oval")
+    core = RacingCore(oval, make_dynamics("ode"), 1, EnvConfig(start="line"))
+    core.reset()
+    steer = [ReferenceDriver(oval, DriverConfig(lookahead_floor_m=f)).controls(core)[0, 0]
+             for f in (0.0, 15.0)]  # fmt: skip
+    assert abs(steer[1]) < 0.5 * abs(steer[0])
+
+
+def test_buffer_flag_sets_the_data_drivers_floor():
+    from pia.pipeline.buffer import _driver_policy
+    from pia.pipeline.config import BufferConfig
+
+    oval = load_track("oval")
+    core = RacingCore(oval, make_dynamics("ode"), 1, EnvConfig(start="line"))
+    core.reset()
+    quiet = dict(driver_noise=0.0, random_action_prob=0.0, burst_prob=0.0)
+    floored = _driver_policy(core, BufferConfig(driver_lookahead_floor_m=15.0, **quiet))
+    plain = _driver_policy(core, BufferConfig(**quiet))
+    rng, driver = (
+        np.random.default_rng(0),
+        ReferenceDriver(oval, DriverConfig(lookahead_floor_m=15.0)),
+    )
+    for _ in range(5):  # at rest both first ask for the full steering rate; then they part
+        core.step(driver.act(core))
+    expect = driver.act(core)
+    np.testing.assert_array_equal(floored(core.state.obs, rng), expect)
+    assert not np.array_equal(plain(core.state.obs, rng), expect)

@@ -1,8 +1,8 @@
 """The reference driver: a classical batched controller for any dynamics on any track.
 
-Steering: pure pursuit on the racing line (look-ahead point at L = L0 + T v ahead along the
-line; tyre angle delta = atan(2 w_b y / L^2), y the point's lateral offset in the car frame),
-times the steering ratio (Table 3) for the steering-wheel angle.
+Steering: pure pursuit on the racing line (look-ahead point at L = max(L_floor, L0 + T v)
+ahead along the line; tyre angle delta = atan(2 w_b y / L^2), y the point's lateral offset in
+the car frame), times the steering ratio (Table 3) for the steering-wheel angle.
 Speed: the curvature-limited profile with braking look-ahead of pia.env.speed_profile,
 read `preview_s` ahead; a proportional pedal / brake controller tracks it.
 `mu` is the grip/aggressiveness knob (the target simulator or a low-grip surface needs less).
@@ -37,6 +37,12 @@ class DriverConfig:
     """Pure-pursuit look-ahead at rest, m."""
     lookahead_time_s: float = 0.45
     """Look-ahead grows by this time times the speed, s."""
+    lookahead_floor_m: float = 0.0
+    """The look-ahead is never shorter than this, m (0: L0 + T v alone, the default). From a
+    grid slot off the racing line a 6 m look-ahead at rest asks for full lock before the car
+    moves (the oval's slot is 6.2 m off the line: lock in 6 steps on the ODE, 10 on the
+    target simulator); a floor of 15 m merges over tens of metres, as a driver leaving a grid
+    slot does, and leaves driving above (floor - L0) / T = 20 m/s unchanged."""
     preview_s: float = 0.5
     """The target speed is read this far ahead along the line (pedal lag), s."""
     throttle_gain_per_mps: float = 0.5
@@ -81,7 +87,7 @@ class ReferenceDriver:
         c, p, st = self.cfg, self.params, core.state
         tel = st.tel
         v = tel.speed_mps  # (N,)
-        look = c.lookahead_min_m + c.lookahead_time_s * v
+        look = np.maximum(c.lookahead_floor_m, c.lookahead_min_m + c.lookahead_time_s * v)
         s_t = (st.raceline_s_m + look) % self._len
         tx, ty = self._line(s_t)
         dx, dy = tx - tel.x_m, ty - tel.y_m

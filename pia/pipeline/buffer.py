@@ -233,9 +233,9 @@ def _driver_policy(core, b: BufferConfig):
     of 1.05 leaves a margin: from a standing start it still laps the oval and redwood at
     grip 0.8, measured). SAC, the paper's generator, likewise learns one policy over the
     whole family."""
-    from pia.env.driver import ReferenceDriver
+    from pia.env.driver import DriverConfig, ReferenceDriver
 
-    driver = ReferenceDriver(core.track)
+    driver = ReferenceDriver(core.track, DriverConfig(lookahead_floor_m=b.driver_lookahead_floor_m))
     burst_left = np.zeros(core.num_cars, int)
     burst_action = np.zeros((core.num_cars, 3))
 
@@ -290,6 +290,7 @@ def generate_dataset(path: Path, spec: DatasetSpec, cfg: RunConfig, seed: int) -
             policy = (
                 f"reference_driver+noise{b.driver_noise}+random{b.random_action_prob}"
                 f"+bursts{b.burst_prob}x{b.burst_steps}"
+                + (f"+floor{b.driver_lookahead_floor_m}m" if b.driver_lookahead_floor_m else "")
             )
             meta = racing_meta(env, spec.source, policy, seed, track_id=spec.track)
             with DatasetWriter(path, meta) as writer:

@@ -120,6 +120,11 @@ class BufferConfig:
     """Episode cap while generating data, steps at 25 Hz."""
     driver_noise: float = param(0.3, lo=0)
     """Std of the Gaussian noise added to the reference driver's actions (action units)."""
+    driver_lookahead_floor_m: float = param(0.0, lo=0)
+    """The reference driver's shortest pure-pursuit look-ahead, m (DriverConfig.
+    lookahead_floor_m; 0, the default, as before it existed). 15 m makes the driver merge
+    from a grid slot instead of winding to full lock at rest (reference/pipeline.md, "The
+    start lock")."""
     random_action_prob: float = param(0.2, lo=0, hi=1)
     """Per-step probability that a car's action is replaced by a uniformly random one (one
     step, which the driver then corrects): every state sees large actions too, as SAC's
@@ -509,6 +514,7 @@ ADDED_FIELDS: dict[tuple[str, str], Any] = {
     ("sac", "warm_start_steps"): 50_000,
     ("buffer", "ode_grip_range"): [1.0, 1.0],
     ("buffer", "ode_signal"): "all",
+    ("buffer", "driver_lookahead_floor_m"): 0.0,
     **{("agent", name): None for name in PRESET_FIELDS},
 }
 """(section, field) -> its value (as JSON) that reproduces the behaviour before the field
