@@ -8,7 +8,7 @@ F317 lock (240 / 450), within the first `--window` steps, and how the episode en
 `--data RUN`: the same for the episodes of that run's offline datasets that start at rest
 (what the agent learned the start from). Prints markdown tables and an aggregate.
 
-    python bench/start_lock.py runs/mini-s0 runs/mini-s1 runs/mini-s2
+    python bench/start_lock.py runs/mini-s0 runs/mini-s1 runs/mini-s2 [--json rows.json]
     python bench/start_lock.py --data runs/mini-s1
 """
 
@@ -90,6 +90,7 @@ def main(argv=None) -> None:
     p.add_argument("--data", type=Path, help="a run whose offline datasets to read instead")
     p.add_argument("--window", type=int, default=60, help="steps from the start (60 = 2.4 s)")
     p.add_argument("--tol", type=float, default=0.01, help="distance to lock, steer / 450")
+    p.add_argument("--json", type=Path, help="also write the per-episode rows to this file")
     args = p.parse_args(argv)
     if args.data is not None:
         print("| dataset | episodes from rest | at lock within the window | median step | "
@@ -102,6 +103,9 @@ def main(argv=None) -> None:
     if not args.runs:
         p.error("give run directories, or --data RUN")
     rows = [r for run in args.runs for r in online_rows(run, args.window, args.tol)]
+    if args.json is not None:
+        blob = {"window_steps": args.window, "tol": args.tol, "lock": LOCK, "episodes": rows}
+        args.json.write_text(json.dumps(blob, indent=1) + "\n")
     print("| run | episode | lock step | distance, m | laps | end |")
     print("|---|---|---|---|---|---|")
     for r in rows:

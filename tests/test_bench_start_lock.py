@@ -52,7 +52,8 @@ def test_runs_table_pairs_buffer_episodes_with_their_summaries(tmp_path, capsys)
         (run / "episodes" / f"finetune-{k:04d}.json").write_text(json.dumps(summary))
     rows = m.online_rows(run, 60, 0.01)
     assert [(r["lock_step"], r["laps"]) for r in rows] == [(7, 0), (-1, 1)]
-    m.main([str(run)])
+    m.main([str(run), "--json", str(tmp_path / "rows.json")])
     out = capsys.readouterr().out
+    assert json.loads((tmp_path / "rows.json").read_text())["episodes"] == rows
     assert "| at lock in the first 60 steps | 1 | 0 | 25 | 1.00 |" in out
     assert "| not at lock | 1 | 1 | 6000 | 0.00 |" in out
