@@ -1,8 +1,10 @@
 """Benchmark: ODE car-steps per second (one step = one 25 Hz period, two RK4 substeps).
 
 Prints, for the full and the simplified ODE, car-steps/s at batch 1, 64 and 4096, and the
-ratio of the batch-4096 rate to a per-car Python loop (the same `step` called car by car).
-Target (issue 2): >= 1M car-steps/s at batch 4096 on a 2-core machine.
+ratio of the batch-4096 rate to a per-car Python loop (the same `step` called car by car);
+then the env's dynamics (`OdeDynamics.step`: NumPy below JAX_MIN_BATCH cars, the jitted JAX
+transcription from there) at the same batches, and its ratio to the NumPy step in this run.
+Target (issue 2, issue 17): >= 1M car-steps/s at batch 4096 on a 2-core machine.
 
     python bench/bench_ode.py [--seconds 1.0] [--seed 0]
 """
@@ -17,6 +19,7 @@ import time
 import numpy as np
 
 from pia.dynamics import ode, ode_simplified
+from pia.dynamics.ode import OdeDynamics
 
 
 def random_batch(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -93,6 +96,18 @@ def main() -> None:
               f"{rates[4096][1] / loop[1]:8.1f}x CPU")  # fmt: skip
         verdict = "meets" if max(rates[4096]) >= 1e6 else "MISSES"
         print(f"{name:15s} batch 4096 {verdict} the 1M car-steps/s target (best of wall/CPU)")
+        if name == "ode":
+            numpy_rates = rates
+    dyn = OdeDynamics()
+    for n in (1, 64, 4096):
+        x, u = random_batch(rng, n)
+        grip = np.ones(n)
+        r = rate(lambda x, u, g=grip: dyn.step(x, u, g), x, u, args.seconds)
+        print(f"{'OdeDynamics':15s} batch {n:5d}: {r[0]:12,.0f} car-steps/s wall, "
+              f"{r[1]:12,.0f} per CPU-second; {r[0] / numpy_rates[n][0]:.2f}x the NumPy step "
+              f"(wall){' [JAX]' if n >= ode.JAX_MIN_BATCH else ''}")  # fmt: skip
+    verdict = "meets" if r[0] >= 1e6 else "MISSES"
+    print(f"{'OdeDynamics':15s} batch 4096 {verdict} the 1M car-steps/s target (wall)")
 
 
 if __name__ == "__main__":

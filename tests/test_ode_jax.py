@@ -92,3 +92,25 @@ def test_telemetry_equals_the_numpy_ode(car):
         np.testing.assert_allclose(jax_tel[:, k], want, rtol=0,
                                    atol=TELEMETRY_ATOL.get(name, 1e-9), err_msg=name)  # fmt: skip
     assert np.abs(jax_tel[:, 14]).max() > 0.99  # some front tyres at their capacity
+
+
+def test_large_batches_of_the_dynamics_step_in_jax_and_equal_numpy():
+    """OdeDynamics.step runs ode_jax from JAX_MIN_BATCH cars (the fast layer), equal to the
+    NumPy step to ATOL, with the NumPy path's input checks; below it, and with
+    jax_min_batch = None, it is the NumPy step bit for bit."""
+    from pia.dynamics import ode
+
+    x, u, grip = random_batch(7, 300)
+    dyn, numpy_only = OdeDynamics(OTHER_CAR), OdeDynamics(OTHER_CAR)
+    numpy_only.jax_min_batch = None
+    reference = numpy_only.step(x, u, grip)
+    np.testing.assert_array_equal(reference, ode.step(x, u, OTHER_CAR, grip))
+    fast = dyn.step(x, u, grip)
+    assert_states_close(fast, reference, "JAX batch")
+    assert not np.array_equal(fast, reference)  # it did run the other kernel
+    assert fast.flags.writeable and fast.dtype == np.float64
+    small = ode.JAX_MIN_BATCH - 1
+    np.testing.assert_array_equal(dyn.step(x[:small], u[:small], grip[:small]), reference[:small])
+    x[5, 3] = np.inf
+    with pytest.raises(ValueError, match="vx_mps"):
+        dyn.step(x, u, grip)

@@ -33,6 +33,7 @@ from pia.dynamics._bicycle import (
     capacity_clip,
     derivatives_api,
     longitudinal_forces,
+    prepare,
     rigid_body,
     rpm_at_speed,
     slip_angles,
@@ -185,11 +186,39 @@ def step(
     return step_api(_derivatives, x, u, params, grip)
 
 
+JAX_MIN_BATCH = 64
+"""Batches of at least this many cars step in JAX (`OdeDynamics.step`): pia.dynamics.ode_jax,
+the same equations jitted in float64, equal to the NumPy path to ~1e-13 m and m/s per step
+(tests/test_ode_jax.py). bench/bench_ode.py measures both in one run (2-core VM, loaded:
+JAX 3.3x NumPy's car-steps/s at 64 cars, 1.5x at 4096). Smaller batches stay in NumPy: each
+new batch shape costs JAX a compilation (~1-4 s), which a few-car caller never earns back,
+and the env's cars up to 8 run the fused step (pia/env/fused_step.py) anyway."""
+
+
 class OdeDynamics(BicycleDynamics):
     """The full Appendix C ODE behind the Dynamics protocol (registry name "ode"), fast layer;
-    `ode_spec.SpecOdeDynamics` is the same model on the spec."""
+    `ode_spec.SpecOdeDynamics` is the same model on the spec. `step` of JAX_MIN_BATCH cars
+    or more runs the JAX transcription (set `jax_min_batch = None` on an instance for NumPy
+    at every size)."""
 
     name = "ode"
+    jax_min_batch: int | None = JAX_MIN_BATCH
+
+    def step(self, state: np.ndarray, control: np.ndarray, grip: np.ndarray) -> np.ndarray:
+        n = self.jax_min_batch
+        if n is None or np.ndim(state) != 2 or np.shape(state)[0] < n:
+            return super().step(state, control, grip)
+        from pia.dynamics import ode_jax
+
+        prepare(state, control, self.params, grip)  # the NumPy path's checks and messages
+        grips = np.broadcast_to(np.asarray(grip, np.float64), np.shape(state)[:1])
+        # a writable array of its own, as the NumPy path returns (JAX's host view is read-only)
+        return np.array(ode_jax.step(self._jax_params(), state, control, grips))
+
+    def _jax_params(self):
+        if getattr(self, "_jax_cache", None) is None:
+            self._jax_cache = self.jax_model()
+        return self._jax_cache
 
     def _forces(self, xt: np.ndarray, c: Controls, k: CarConstants) -> AxleForces:
         return forces(xt, c, k)
