@@ -160,14 +160,18 @@ def test_probe_metrics_match_a_direct_evaluation():
     for a in probe.probe_actions():
         a_b = jnp.broadcast_to(jnp.asarray(a), (5, ACT_DIM))
         q.append(np.asarray(wm.Q_values(wm.Q(params["q"], CFG, z, a_b, task), CFG)).mean(0))
-    q = np.stack(q, axis=1)  # (S, 3): right, straight, left
+    q = np.stack(q, axis=1)  # (S, 4): right, straight, left, stop
     assert m["probe/rest_q_straight"] == pytest.approx(q[:, 1].mean(), rel=1e-5, abs=1e-6)
+    assert m["probe/rest_q_stop"] == pytest.approx(q[:, 3].mean(), rel=1e-5, abs=1e-6)
     # differences of decoded Qs: float32 rounding of each Q scales with |Q| (~10 here; the
     # jitted probe and these eager calls differed by 1.9e-5 on an AMD EPYC, 2026-12-22)
     tol = 1e-5 * (1.0 + float(np.abs(q).max()))
-    assert m["probe/rest_q_spread"] == pytest.approx((q.max(1) - q.min(1)).mean(), abs=tol)
+    steer = q[:, :3]
+    assert m["probe/rest_q_spread"] == pytest.approx((steer.max(1) - steer.min(1)).mean(), abs=tol)
     margin = (q[:, 1] - np.maximum(q[:, 0], q[:, 2])).mean()
     assert m["probe/rest_straight_margin"] == pytest.approx(margin, abs=tol)
+    go = (q[:, 1] - q[:, 3]).mean()
+    assert m["probe/rest_go_margin"] == pytest.approx(go, abs=tol) and abs(go) > tol
     assert 0.0 <= m["probe/rest_prior_steer_abs"] <= 1.0
 
 
