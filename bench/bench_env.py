@@ -121,6 +121,10 @@ def breakdown(env: RacingVectorEnv, reps: int = 10) -> dict[str, float]:
             np.repeat(xy[:, None], 4, axis=1), st.s_m
         ),
     }
+    if getattr(core.dynamics, "jax_min_batch", None) is not None:  # OdeDynamics: JAX at 1024
+        numpy_ode = type(core.dynamics)(core.dynamics.params)
+        numpy_ode.jax_min_batch = None
+        parts["dynamics.step, NumPy kernel"] = lambda: numpy_ode.step(st.dyn, ctrl, grip)
     out = {}
     for name, fn in parts.items():
         fn()
