@@ -123,8 +123,9 @@ class BufferConfig:
     driver_lookahead_floor_m: float = param(0.0, lo=0)
     """The reference driver's shortest pure-pursuit look-ahead, m (DriverConfig.
     lookahead_floor_m; 0, the default, as before it existed). 15 m makes the driver merge
-    from a grid slot instead of winding to full lock at rest (reference/pipeline.md, "The
-    start lock")."""
+    from a grid slot instead of winding to full lock at rest; on `mini` it halved how often
+    the agent reaches lock at the start but did not make the start safer (3 seeds,
+    reference/pipeline.md "The start lock"), so no preset sets it."""
     random_action_prob: float = param(0.2, lo=0, hi=1)
     """Per-step probability that a car's action is replaced by a uniformly random one (one
     step, which the driver then corrects): every state sees large actions too, as SAC's
