@@ -27,6 +27,7 @@ BAD = [
     ("--buffer.max_episode_steps", ["-3"], ">= 1"),
     ("--buffer.max_episode_steps", ["2"], "shorter than the planning horizon 3"),
     ("--buffer.driver_noise", ["-0.1"], ">= 0"),
+    ("--buffer.driver_lookahead_floor_m", ["nan"], ">= 0"),
     ("--buffer.random_action_prob", ["1.5"], "in [0, 1]"),
     ("--buffer.burst_prob", ["-0.01"], "in [0, 1]"),
     ("--buffer.burst_steps", ["0"], ">= 1"),
