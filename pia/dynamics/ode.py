@@ -189,8 +189,9 @@ def step(
 JAX_MIN_BATCH = 64
 """Batches of at least this many cars step in JAX (`OdeDynamics.step`): pia.dynamics.ode_jax,
 the same equations jitted in float64, equal to the NumPy path to ~1e-13 m and m/s per step
-(tests/test_ode_jax.py). bench/bench_ode.py measures both in one run (2-core VM, loaded:
-JAX 3.3x NumPy's car-steps/s at 64 cars, 1.5x at 4096). Smaller batches stay in NumPy: each
+(tests/test_ode_jax.py). bench/bench_ode.py measures both in one run (2-core AMD EPYC VM,
+idle: JAX 2.25x NumPy's car-steps/s at 64 cars, 1.25x at 4096, where XLA uses both cores;
+on one core 1.79x and 1.03x; reference/benchmarks.md). Smaller batches stay in NumPy: each
 new batch shape costs JAX a compilation (~1-4 s), which a few-car caller never earns back,
 and the env's cars up to 8 run the fused step (pia/env/fused_step.py) anyway."""
 
