@@ -95,7 +95,7 @@ def test_cli_drive_smoke(capsys):
 
 def _first_steps(floor_m: float, steps: int):
     """(held steering-wheel angle per step (steps,), final info) of the driver from the
-    oval's grid slot at rest (6.2 m right of the racing line) on the ODE."""
+    oval's grid slot at rest (6.2 m left of the racing line) on the ODE."""
     track = load_track("oval")
     core = RacingCore(track, make_dynamics("ode"), 1, EnvConfig(start="line"))
     driver = ReferenceDriver(track, DriverConfig(lookahead_floor_m=floor_m))
