@@ -81,6 +81,7 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     print(f"# numpy {np.__version__}, python {platform.python_version()}, {platform.machine()}")
     print(f"# os.getloadavg() = {os.getloadavg()}, cores = {os.cpu_count()}")
+    rates_of = {}
     for name, module in (("ode", ode), ("ode_simplified", ode_simplified)):
         rates = {}
         for n in (1, 64, 4096):
@@ -96,17 +97,16 @@ def main() -> None:
               f"{rates[4096][1] / loop[1]:8.1f}x CPU")  # fmt: skip
         verdict = "meets" if max(rates[4096]) >= 1e6 else "MISSES"
         print(f"{name:15s} batch 4096 {verdict} the 1M car-steps/s target (best of wall/CPU)")
-        if name == "ode":
-            numpy_rates = rates
-    dyn = OdeDynamics()
+        rates_of[name] = rates
+    dyn, dyn_rates = OdeDynamics(), {}
     for n in (1, 64, 4096):
         x, u = random_batch(rng, n)
         grip = np.ones(n)
-        r = rate(lambda x, u, g=grip: dyn.step(x, u, g), x, u, args.seconds)
+        r = dyn_rates[n] = rate(lambda x, u, g=grip: dyn.step(x, u, g), x, u, args.seconds)
         print(f"{'OdeDynamics':15s} batch {n:5d}: {r[0]:12,.0f} car-steps/s wall, "
-              f"{r[1]:12,.0f} per CPU-second; {r[0] / numpy_rates[n][0]:.2f}x the NumPy step "
+              f"{r[1]:12,.0f} per CPU-second; {r[0] / rates_of['ode'][n][0]:.2f}x the NumPy step "
               f"(wall){' [JAX]' if n >= ode.JAX_MIN_BATCH else ''}")  # fmt: skip
-    verdict = "meets" if r[0] >= 1e6 else "MISSES"
+    verdict = "meets" if dyn_rates[4096][0] >= 1e6 else "MISSES"
     print(f"{'OdeDynamics':15s} batch 4096 {verdict} the 1M car-steps/s target (wall)")
 
 

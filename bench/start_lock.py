@@ -21,14 +21,15 @@ from pathlib import Path
 import numpy as np
 
 from pia.env.actions import ActionConfig
-from pia.env.observation import STEER_REPORT_DEG
+from pia.env.observation import LAYOUT
 from pia.store import Dataset
 
-STEER_NOW = 47
-"""Observation channel of the reported steering at t (pia.env.observation, 47-49)."""
-SPEED = 0
+_CHANNEL = {c.name: c for c in LAYOUT}
+STEER_NOW = _CHANNEL["steer"].index
+"""Observation channel of the reported steering at t (steer / 450, as ACGym reports it)."""
+SPEED = _CHANNEL["speed"].index
 """Observation channel of the speed (normalised); 0 at rest."""
-LOCK = ActionConfig().steer_lock_deg / STEER_REPORT_DEG
+LOCK = ActionConfig().steer_lock_deg / _CHANNEL["steer"].scale
 
 
 def lock_step(obs: np.ndarray, window: int, tol: float) -> int:

@@ -214,12 +214,12 @@ class OdeDynamics(BicycleDynamics):
         prepare(state, control, self.params, grip)  # the NumPy path's checks and messages
         grips = np.broadcast_to(np.asarray(grip, np.float64), np.shape(state)[:1])
         # a writable array of its own, as the NumPy path returns (JAX's host view is read-only)
-        return np.array(ode_jax.step(self._jax_params(), state, control, grips))
+        return np.array(ode_jax.step(self._jax_params, state, control, grips))
 
+    @functools.cached_property
     def _jax_params(self):
-        if getattr(self, "_jax_cache", None) is None:
-            self._jax_cache = self.jax_model()
-        return self._jax_cache
+        """This car's OdeParams, converted once per instance."""
+        return self.jax_model()
 
     def _forces(self, xt: np.ndarray, c: Controls, k: CarConstants) -> AxleForces:
         return forces(xt, c, k)
