@@ -83,6 +83,38 @@ def test_bad_inputs_are_named():
             TargetDynamics(**kwargs)
 
 
+def test_state_limits_name_the_first_field_then_its_first_row():
+    """Two fields out of range: the message names the first in STATE_LIMITS order (vx before
+    the wheel speeds), at that field's first offending row; gears outside 1..6 are refused."""
+    dyn = TargetDynamics(backend="numpy")
+    s = start(dyn, [10.0, 20.0, 30.0])
+    u = np.tile([[0.0, 0.5, 0.0, 2.0]], (3, 1))
+    bad = s.copy()
+    bad[0, IDX["omega_fr_radps"]] = 5000.0
+    bad[2, IDX["vx_mps"]] = -350.0
+    with pytest.raises(ValueError, match="'vx_mps' = -350 at batch index 2"):
+        dyn.step(bad, u, 1.0)
+    bad[2, IDX["vx_mps"]] = 30.0
+    with pytest.raises(ValueError, match="'omega_fr_radps' = 5000 at batch index 0"):
+        dyn.step(bad, u, 1.0)
+    gear = s.copy()
+    gear[1, IDX["gear_target"]] = 7.0
+    with pytest.raises(ValueError, match="gear fields"):
+        dyn.telemetry(gear, u, 1.0)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "jax"])
+def test_commands_beyond_their_range_act_as_the_bound(backend):
+    """Steering past the lock, pedals outside [0, 1] and a fractional or too-high gear are
+    clipped (and the gear rounded) before the model: the same next state as the bound."""
+    dyn = TargetDynamics(backend=backend)
+    lock = dyn.target_params.steer_lock_rad
+    s = start(dyn, [15.0, 15.0])
+    wild = np.array([[3.0 * lock, 1.7, -0.4, 2.6], [-9.0, -1.0, 2.0, 11.0]])
+    tame = np.array([[lock, 1.0, 0.0, 3.0], [-lock, 0.0, 1.0, 6.0]])
+    np.testing.assert_array_equal(dyn.step(s, wild, 0.9), dyn.step(s, tame, 0.9))
+
+
 @pytest.mark.parametrize("backend", ["numpy", pytest.param("jax", marks=pytest.mark.slow)])
 def test_batched_equals_single(backend):
     """8 different cars stepped together equal each stepped alone (40 steps, 1.6 s)."""

@@ -48,6 +48,9 @@ STATE_LIMITS = {
     **{f"omega_{w}_radps": 3000.0 for w in ("fl", "fr", "rl", "rr")},
 }  # fmt: skip
 """Largest |value| a state may hold (far beyond any F3 motion): larger is a corrupt state."""
+_LIMIT_COLS = np.array([IDX[name] for name in STATE_LIMITS])
+_LIMIT_VALUES = np.array(list(STATE_LIMITS.values()))
+_GEAR_COLS = np.array([IDX["gear_engaged"], IDX["gear_target"]])
 
 
 def _check_finite(name: str, a: np.ndarray, fields: tuple[str, ...] | None = None) -> None:
@@ -101,8 +104,12 @@ class TargetDynamics:
         self.seed = int(seed)
         self.backend = backend
         self._k = constants(self.params, self.target_params)
+        lock = self.target_params.steer_lock_rad  # command bounds, Command's column order
+        self._command_low = np.array([-lock, 0.0, 0.0, 1.0, -np.inf])
+        self._command_high = np.array([lock, 1.0, 1.0, len(self.params.gear_ratios), np.inf])
         self._rng = np.random.default_rng(seed)
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # (state, its snapshot)
+        self._jitted = None  # the compiled step, fetched on the first jax step
 
     # --- protocol ---------------------------------------------------------------------------
     def initial_state(
@@ -150,7 +157,7 @@ class TargetDynamics:
         state = self._check_state(state)
         u = self._command(control, grip, state.shape[0])
         if self.backend == "numpy":
-            return step_state(np, self._k, state, u)
+            return step_state(np, self._k, state, Command(*u.T))
         return self._step_jax(state, u)
 
     def telemetry(self, state: np.ndarray, control: np.ndarray, grip: np.ndarray) -> Telemetry:
@@ -197,20 +204,23 @@ class TargetDynamics:
 
     # --- helpers ----------------------------------------------------------------------------
     def _check_state(self, state: np.ndarray) -> np.ndarray:
+        # one array operation per rule (a single car pays per call, not per field); the
+        # message names the first offending field in STATE_LIMITS order, then its first row
         state = np.asarray(state, dtype=np.float64)
         if state.ndim != 2 or state.shape[1] != STATE_DIM:
             raise ValueError(f"state must have shape (N, {STATE_DIM}), got {state.shape}")
         _check_finite("state", state, STATE_FIELDS)
-        for name, limit in STATE_LIMITS.items():
-            col = state[:, IDX[name]]
-            if np.any(np.abs(col) > limit):
-                row = int(np.argmax(np.abs(col) > limit))
-                raise ValueError(
-                    f"state field {name!r} = {col[row]:.6g} at batch index {row} is outside "
-                    f"+-{limit:g}: not a state of this model"
-                )
-        gears = state[:, [IDX["gear_engaged"], IDX["gear_target"]]]
-        if np.any((gears < 1) | (gears > len(self.params.gear_ratios))):
+        over = np.abs(state[:, _LIMIT_COLS]) > _LIMIT_VALUES
+        if over.any():
+            j = int(np.argmax(over.any(axis=0)))
+            row = int(np.argmax(over[:, j]))
+            name, limit = list(STATE_LIMITS.items())[j]
+            raise ValueError(
+                f"state field {name!r} = {state[row, _LIMIT_COLS[j]]:.6g} at batch index {row} "
+                f"is outside +-{limit:g}: not a state of this model"
+            )
+        gears = state[:, _GEAR_COLS]
+        if ((gears < 1) | (gears > len(self.params.gear_ratios))).any():
             raise ValueError("state gear fields must lie in 1..6")
         return state
 
@@ -226,23 +236,22 @@ class TargetDynamics:
         grip = np.asarray(grip, dtype=np.float64)
         if grip.ndim > 1 or (grip.ndim == 1 and grip.shape[0] != n):
             raise ValueError(f"grip must be a scalar or shape ({n},), got {grip.shape}")
-        if not (np.all(grip > GRIP_RANGE[0]) and np.all(grip <= GRIP_RANGE[1])):
+        if not ((grip > GRIP_RANGE[0]).all() and (grip <= GRIP_RANGE[1]).all()):
             raise ValueError(
                 f"grip must be finite in ({GRIP_RANGE[0]}, {GRIP_RANGE[1]}], got {grip}"
             )
         return control, grip
 
-    def _command(self, control: np.ndarray, grip: np.ndarray, n: int) -> Command:
+    def _command(self, control: np.ndarray, grip: np.ndarray, n: int) -> np.ndarray:
+        """(N, 5) applied command, columns in Command's order: steering clipped to the lock,
+        pedals to [0, 1], the gear rounded and clipped to 1..6, the grip broadcast."""
         control, grip = self._check_control(control, grip, n)
-        lock = self.target_params.steer_lock_rad
-        n_gears = len(self.params.gear_ratios)
-        return Command(
-            steer_wheel_rad=np.clip(control[:, 0], -lock, lock),
-            throttle=np.clip(control[:, 1], 0.0, 1.0),
-            brake=np.clip(control[:, 2], 0.0, 1.0),
-            gear=np.clip(np.rint(control[:, 3]), 1, n_gears),
-            grip=np.broadcast_to(grip, (n,)).copy(),
-        )
+        cmd = np.empty((n, len(Command._fields)))
+        cmd[:, :4] = control
+        cmd[:, 3] = np.rint(control[:, 3])
+        cmd[:, 4] = grip
+        np.clip(cmd, self._command_low, self._command_high, out=cmd)
+        return cmd
 
     def _add_noise(self, obs: np.ndarray) -> np.ndarray:
         tp = self.target_params
@@ -256,18 +265,20 @@ class TargetDynamics:
         scale = self.noise_std * np.array([std[f] for f in OBS_FIELDS])  # (F,)
         return obs + scale * self._rng.standard_normal(obs.shape)
 
-    def _step_jax(self, state: np.ndarray, u: Command) -> np.ndarray:
-        """Jitted step. The batch is padded (repeating row 0) to the next power of two, so
-        an env stepping varying subsets of cars compiles at most log2(N) + 1 shapes."""
+    def _step_jax(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Jitted step of (N, D) states under (N, 5) commands. The batch is padded (repeating
+        row 0) to the next power of two, so an env stepping varying subsets of cars compiles
+        at most log2(N) + 1 shapes."""
 
         n = state.shape[0]
         padded = 1 << max(n - 1, 0).bit_length()
         if padded != n:
             rows = np.concatenate([np.arange(n), np.zeros(padded - n, dtype=np.int64)])
-            state = state[rows]
-            u = Command(*(a[rows] for a in u))
+            state, u = state[rows], u[rows]
+        if self._jitted is None:  # looked up once: hashing the parameters costs per call
+            self._jitted = _jitted_step(self.params, self.target_params)
         with x64():
-            out, snap = _jitted_step(self.params, self.target_params)(state, np.stack(u, 1))
+            out, snap = self._jitted(state, u)
             out, snap = np.asarray(out)[:n], np.asarray(snap)[:n]
         # telemetry of the new state comes with the step; `telemetry` reuses it only for a
         # state equal in content (checked), so a modified state is never misreported
