@@ -79,6 +79,8 @@ def data_rows(run: Path, window: int, tol: float) -> list[dict]:
 
 
 def summary(rows: list[dict], label: str) -> str:
+    if not rows:  # a group no episode falls in: a row of dashes, not a mean of nothing
+        return f"| {label} | 0 | - | - | - |"
     d = np.array([r["distance_m"] for r in rows])
     laps = sum(r["laps"] > 0 for r in rows)
     return (f"| {label} | {len(rows)} | {laps} | {np.median(d):.0f} | "

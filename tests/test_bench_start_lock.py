@@ -57,3 +57,12 @@ def test_runs_table_pairs_buffer_episodes_with_their_summaries(tmp_path, capsys)
     assert json.loads((tmp_path / "rows.json").read_text())["episodes"] == rows
     assert "| at lock in the first 60 steps | 1 | 0 | 25 | 1.00 |" in out
     assert "| not at lock | 1 | 1 | 6000 | 0.00 |" in out
+
+
+def test_a_group_no_episode_falls_in_prints_dashes(recwarn):
+    """No episode at lock: that row shows n 0 and dashes, without a mean-of-empty warning."""
+    m = _module()
+    rows = [{"distance_m": 40.0, "laps": 0}, {"distance_m": 300.0, "laps": 1}]
+    assert m.summary([], "at lock") == "| at lock | 0 | - | - | - |"
+    assert m.summary(rows, "not at lock") == "| not at lock | 2 | 1 | 170 | 0.50 |"
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
