@@ -168,6 +168,37 @@ def test_random_controls_15000_steps_stay_finite():
     assert np.abs(wheel).max() < 500.0, "wheel speed ran away"
 
 
+def test_jax_telemetry_of_its_own_step_and_of_other_states():
+    """The jax step's result is read-only and its telemetry is the one computed with it; a
+    changed copy is a new state (recomputed, equal to NumPy's telemetry there) and is checked
+    like any input."""
+    ref, fast = TargetDynamics(backend="numpy"), TargetDynamics(backend="jax")
+    u = np.tile([[0.3, 0.8, 0.0, 3.0]], (2, 1))
+    s = fast.step(start(fast, [20.0, 40.0]), u, 1.0)
+    with pytest.raises(ValueError):
+        s[0, IDX["x_m"]] = 1.0  # read-only: the telemetry it came with cannot go stale
+    moved = s.copy()
+    moved[:, IDX["x_m"]] += 5.0
+    for f in ("x_m", "vx_mps", "ay_g", "rpm"):
+        np.testing.assert_allclose(
+            getattr(fast.telemetry(s, u, 1.0), f),
+            getattr(ref.telemetry(s, u, 1.0), f),
+            rtol=1e-12,
+            err_msg=f,
+        )
+        np.testing.assert_allclose(
+            getattr(fast.telemetry(moved, u, 1.0), f),
+            getattr(ref.telemetry(moved, u, 1.0), f),
+            rtol=1e-12,
+            err_msg=f,
+        )
+    moved[1, IDX["vx_mps"]] = 999.0
+    with pytest.raises(ValueError, match="'vx_mps' = 999 at batch index 1"):
+        fast.telemetry(moved, u, 1.0)
+    with pytest.raises(ValueError, match="grip"):
+        fast.telemetry(s, u, 0.0)  # the control and grip are checked on the fast path too
+
+
 def test_latency_reports_the_previous_step():
     now, late = TargetDynamics(backend="numpy"), TargetDynamics(backend="numpy", latency=1)
     s0 = start(now, [20.0, 40.0])

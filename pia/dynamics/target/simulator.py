@@ -166,11 +166,15 @@ class TargetDynamics:
         latency=1 the snapshot taken before the last step is reported; with noise_std > 0
         Gaussian noise is added to the sensor channels (velocities, yaw rate, accelerations,
         rpm, slip angles, force feedback; not to pose, gear or steering angle)."""
-        state = self._check_state(state)
+        # the very array the jitted step just returned (read-only, so unchanged since) needs
+        # no second check: it is checked as input by the next step
+        own = self._last is not None and state is self._last[0]
+        if not own:
+            state = self._check_state(state)
         self._check_control(control, grip, state.shape[0])
         if self.latency:
             obs = state[:, OBS_START:].copy()
-        elif self._last is not None and np.array_equal(self._last[0], state):
+        elif own or (self._last is not None and np.array_equal(self._last[0], state)):
             obs = self._last[1].copy()  # computed by the jitted step for this very state
         else:
             obs = snapshot(np, self._k, unpack(state))
@@ -282,6 +286,7 @@ class TargetDynamics:
             out, snap = np.asarray(out)[:n], np.asarray(snap)[:n]
         # telemetry of the new state comes with the step; `telemetry` reuses it only for a
         # state equal in content (checked), so a modified state is never misreported
+        out.setflags(write=False)  # a view of the device buffer already; made explicit
         self._last = (out, snap)
         return out
 
