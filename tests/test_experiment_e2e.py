@@ -32,14 +32,16 @@ def _episodes(root: Path) -> dict[str, str]:
             for p in sorted(root.glob("cells/*/seed-*/episodes/finetune-*.json"))}  # fmt: skip
 
 
-def assert_same_results(root: Path, sequential: Path) -> None:
-    """The tables rebuilt from `root`'s cells equal the sequential run's, seed for seed, and
-    so does every finetuning episode summary."""
+def assert_same_results(root: Path, sequential: Path, seeds: int = 2) -> None:
+    """The tables rebuilt from `root`'s cells (its first `seeds` seeds) equal the sequential
+    run's, seed for seed, and so does every finetuning episode summary."""
     assert cli.main(["experiment", "tiny", "--root", str(root), "--report-only",
-                     "--no-plots"]) == 0  # fmt: skip
-    assert _per_seed(root) == _per_seed(sequential)
-    ours, theirs = _episodes(root), _episodes(sequential)
-    assert ours.keys() == theirs.keys() and ours == theirs  # every episode, exactly
+                     "--no-plots", "--seeds", str(seeds)]) == 0  # fmt: skip
+    assert _per_seed(root) == _per_seed(sequential)[:seeds]
+    ours = _episodes(root)
+    theirs = {k: v for k, v in _episodes(sequential).items()
+              if int(k.split("/seed-")[1].split("/")[0]) < seeds}  # fmt: skip
+    assert ours and ours.keys() == theirs.keys() and ours == theirs  # every episode, exactly
 
 
 @pytest.fixture(scope="module")
@@ -82,11 +84,11 @@ def test_rerun_resumes_without_redoing_cells(sequential, capsys):
     assert "dataset cells: 4/4 done" in out and "run cells: 2/2 done" in out
 
 
-def flaky_execute(cell, attempt, marker_dir):
-    """execute_cell, except that the first attempt of seed 1's run cell fails on the
+def flaky_execute(cell, attempt, marker_dir, seed=1):
+    """execute_cell, except that the first attempt of `seed`'s run cell fails on the
     worker (a marker file remembers it across worker processes)."""
     marker = Path(marker_dir) / "failed-once"
-    if cell.kind == "run" and cell.seed == 1 and not marker.exists():
+    if cell.kind == "run" and cell.seed == seed and not marker.exists():
         marker.write_text(cell.id)
         raise CellFailed(f"cell {cell.id} failed (attempt {attempt}): injected worker failure")
     return execute_cell(cell, attempt)
@@ -118,22 +120,24 @@ def test_ray_executor_equals_sequential_and_reruns_a_failed_cell(sequential, tmp
 
 
 def test_local_executor_equals_sequential_and_reruns_a_failed_cell(sequential, tmp_path):
-    """`--executor local`: two cells at once in pinned spawned processes give every episode
-    of the sequential run exactly; a failed attempt is reported and rerun."""
+    """`--executor local`: two cells at once in pinned spawned processes (seed 0's two
+    dataset cells, then its run cell: each spawned cell compiles afresh, so one seed keeps
+    this test short) give every episode of the sequential run exactly; a failed attempt is
+    reported and rerun."""
     from pia.experiments.local_executor import run_local, usable_cpus
 
     jobs = min(2, len(usable_cpus()))
     root = tmp_path / "root"
-    plan = make_plan(EXPERIMENTS["tiny"], root)
+    plan = make_plan(EXPERIMENTS["tiny"], root, seeds=1)
     logs = []
-    execute = functools.partial(flaky_execute, marker_dir=str(tmp_path))
+    execute = functools.partial(flaky_execute, marker_dir=str(tmp_path), seed=0)
     result = run_local(plan, jobs=jobs, execute=execute, log=logs.append)
     failed_id = (tmp_path / "failed-once").read_text()
     assert any("failed in its process" in x and failed_id in x for x in logs)  # reported
-    assert not result["failed"] and len(result["done"]) == 6  # and rerun, not dropped
+    assert not result["failed"] and len(result["done"]) == 3  # and rerun, not dropped
     assert json.loads((root / failed_id / "cell.json").read_text())["attempts"] == 2
     assert "injected worker failure" in (root / failed_id / "cell.log").read_text()
-    assert_same_results(root, sequential)
+    assert_same_results(root, sequential, seeds=1)
 
 
 def test_local_executor_reports_a_dead_process_and_refuses_impossible_jobs(tmp_path, capsys):
