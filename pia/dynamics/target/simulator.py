@@ -109,7 +109,6 @@ class TargetDynamics:
         self._command_high = np.array([lock, 1.0, 1.0, len(self.params.gear_ratios), np.inf])
         self._rng = np.random.default_rng(seed)
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # (state, its snapshot)
-        self._jitted = None  # the compiled step, fetched on the first jax step
 
     # --- protocol ---------------------------------------------------------------------------
     def initial_state(
@@ -252,7 +251,7 @@ class TargetDynamics:
         control, grip = self._check_control(control, grip, n)
         cmd = np.empty((n, len(Command._fields)))
         cmd[:, :4] = control
-        cmd[:, 3] = np.rint(control[:, 3])
+        np.rint(cmd[:, 3], out=cmd[:, 3])
         cmd[:, 4] = grip
         np.clip(cmd, self._command_low, self._command_high, out=cmd)
         return cmd
@@ -269,6 +268,12 @@ class TargetDynamics:
         scale = self.noise_std * np.array([std[f] for f in OBS_FIELDS])  # (F,)
         return obs + scale * self._rng.standard_normal(obs.shape)
 
+    @functools.cached_property
+    def _jitted(self):
+        """The compiled step of this car, looked up once per instance (the lru_cache behind
+        it hashes both parameter dataclasses on every call, which a single car feels)."""
+        return _jitted_step(self.params, self.target_params)
+
     def _step_jax(self, state: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Jitted step of (N, D) states under (N, 5) commands. The batch is padded (repeating
         row 0) to the next power of two, so an env stepping varying subsets of cars compiles
@@ -279,8 +284,6 @@ class TargetDynamics:
         if padded != n:
             rows = np.concatenate([np.arange(n), np.zeros(padded - n, dtype=np.int64)])
             state, u = state[rows], u[rows]
-        if self._jitted is None:  # looked up once: hashing the parameters costs per call
-            self._jitted = _jitted_step(self.params, self.target_params)
         with x64():
             out, snap = self._jitted(state, u)
             out, snap = np.asarray(out)[:n], np.asarray(snap)[:n]
