@@ -4,10 +4,15 @@ and range over its seeds.
 A run directory holds its finetuning episodes (RUN/episodes/finetune-*.json) and, when
 `bench/tdmpc2_racing.py --start line --out RUN/rest_eval.json` was run on it, the distance its
 pretrained and finetuned planners drive from rest beside a random policy on the same starts.
-Run directories are grouped into variants by the name before `-s<seed>` (runs/e1-s0,
-runs/e1-s1 -> e1).
+An evidence directory of reference/figures/standing_start/ (the episodes beside
+run_config.json) reads the same. Directories are grouped into variants by the name before
+`-s<seed>` (runs/e1-s0, runs/e1-s1 -> e1), in the order given; `--png` draws each seed's laps,
+failures and first lap per variant, so the spread between seeds is seen beside the spread
+between variants.
 
     python bench/standing_start_table.py runs/e*-s* [--md reference/figures/standing_start.md]
+    python bench/standing_start_table.py reference/figures/standing_start/{mini,floor}-s? \
+        --png reference/figures/standing_start/mini_rounds.png
 """
 
 from __future__ import annotations
@@ -20,8 +25,20 @@ from pathlib import Path
 import numpy as np
 
 
+def is_run(path: Path) -> bool:
+    """A run directory (config.json) or an evidence directory (run_config.json)."""
+    return (path / "config.json").exists() or (path / "run_config.json").exists()
+
+
+def episode_files(run: Path) -> list[Path]:
+    """The finetuning episode summaries, in order: RUN/episodes/ or, in an evidence
+    directory, beside run_config.json."""
+    folder = run / "episodes" if (run / "episodes").is_dir() else run
+    return sorted(folder.glob("finetune-*.json"))
+
+
 def run_row(run: Path) -> dict:
-    episodes = [json.loads(p.read_text()) for p in sorted((run / "episodes").glob("finetune-*"))]
+    episodes = [json.loads(p.read_text()) for p in episode_files(run)]
     laps = [int(e.get("lap_count", 0)) for e in episodes]
     first_lap = next((i + 1 for i, n in enumerate(laps) if n > 0), None)
     failures = sum(bool(e.get("terminated")) for e in episodes)
@@ -82,9 +99,11 @@ def table(rows: list[dict]) -> str:
     groups: dict[str, list[dict]] = {}
     for r in rows:
         groups.setdefault(variant(r["run"]), []).append(r)
-    lines += ["", "| variant (seeds) | " + " | ".join(c[1] for c in COLUMNS) + " |"]
-    lines.append("|" + "---|" * (len(COLUMNS) + 1))
+    lines += ["", "| variant (seeds) | laps / failures / episodes, all seeds | "
+              + " | ".join(c[1] for c in COLUMNS) + " |"]  # fmt: skip
+    lines.append("|" + "---|" * (len(COLUMNS) + 2))
     for name, rs in groups.items():
+        totals = "{} / {} / {}".format(*(sum(r[k] for r in rs) for k in TOTALS))
         cells = []
         for k, _ in COLUMNS:
             vals = [r[k] for r in rs if r.get(k) is not None]
@@ -94,20 +113,70 @@ def table(rows: list[dict]) -> str:
                 cells.append(fmt(vals[0]))
             else:  # mean [min, max] over seeds; with 3 seeds an interval would be no tighter
                 cells.append(f"{np.mean(vals):.1f} [{min(vals):.4g}, {max(vals):.4g}]")
-        lines.append(f"| {name} ({len(rs)}) | " + " | ".join(cells) + " |")
+        lines.append(f"| {name} ({len(rs)}) | {totals} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
-def main() -> None:
+TOTALS = ("laps", "failures", "episodes")
+
+
+def figure(rows: list[dict], path: Path) -> None:
+    """Per variant (x), each seed's laps, failures and first lap (markers, one per seed, jittered
+    apart), the variant's mean as a bar; a seed without a lap is drawn above the last episode."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(variant(r["run"]), []).append(r)
+    names = list(groups)
+    most = max(r["episodes"] for r in rows)
+    panels = [("laps", "laps (all episodes)"), ("failures", "failures"),
+              ("first_lap_episode", "first lap: episode")]  # fmt: skip
+    fig, axes = plt.subplots(1, 3, figsize=(4 + 1.3 * len(names), 3.6), sharex=True)
+    for ax, (key, title) in zip(axes, panels, strict=True):
+        for i, name in enumerate(names):
+            rs = groups[name]
+            vals = [r[key] if r[key] is not None else most + 1 for r in rs]
+            offsets = np.linspace(-0.15, 0.15, len(rs)) if len(rs) > 1 else [0.0]
+            ax.bar(i, np.mean(vals), width=0.6, color="0.88", zorder=0)
+            never = [r[key] is None for r in rs]
+            ax.scatter(i + np.asarray(offsets), vals, c=["C3" if n else "C0" for n in never],
+                       marker="o", s=22, zorder=2)  # fmt: skip
+        if key == "first_lap_episode":
+            ax.axhline(most + 1, color="C3", lw=0.6, ls=":")
+            ax.text(len(names) - 0.5, most + 1, "never", color="C3", ha="right", va="bottom",
+                    fontsize=8)  # fmt: skip
+        ax.set_title(title, fontsize=10)
+        ax.set_xticks(range(len(names)), names, rotation=30, ha="right", fontsize=8)
+        ax.grid(axis="y", alpha=0.3)
+    note = f"a seed that never laps (red) counts as episode {most + 1}"
+    fig.suptitle(f"each dot one seed ({most} finetuning episodes at most), bar: mean over "
+                 f"seeds; {note}", fontsize=9)  # fmt: skip
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("runs", nargs="+")
     ap.add_argument("--md", default=None, help="also write the table here")
-    args = ap.parse_args()
-    rows = [run_row(Path(r)) for r in args.runs if (Path(r) / "config.json").exists()]
+    ap.add_argument("--png", default=None, help="also draw the seeds of each variant here")
+    args = ap.parse_args(argv)
+    missing = [r for r in args.runs if not is_run(Path(r))]
+    if missing:
+        raise SystemExit(f"not a run or evidence directory (no config.json or "
+                         f"run_config.json): {', '.join(missing)}")  # fmt: skip
+    rows = [run_row(Path(r)) for r in args.runs]
     text = table(rows)
     print(text)
     if args.md:
         Path(args.md).write_text(text + "\n")
+    if args.png:
+        figure(rows, Path(args.png))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,71 @@
+"""bench/standing_start_table.py: per-run rows and per-variant summaries of finetuning
+episodes, read from run directories and from the evidence directories of reference/figures."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _module():
+    path = ROOT / "bench" / "standing_start_table.py"
+    spec = importlib.util.spec_from_file_location("standing_start_table", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _write(folder: Path, episodes: list[tuple[int, bool, float]], evidence: bool) -> Path:
+    """A run (episodes/ + config.json) or evidence (flat + run_config.json) directory of
+    episodes given as (laps, terminated, distance_m)."""
+    target = folder if evidence else folder / "episodes"
+    target.mkdir(parents=True)
+    (folder / ("run_config.json" if evidence else "config.json")).write_text("{}")
+    for k, (laps, terminated, dist) in enumerate(episodes):
+        summary = {"lap_count": laps, "terminated": terminated, "distance_m": dist}
+        if laps:
+            summary["best_lap_s"] = 70.0 + k
+        (target / f"finetune-{k:04d}.json").write_text(json.dumps(summary))
+    return folder
+
+
+def test_run_and_evidence_directories_give_the_same_row(tmp_path):
+    m = _module()
+    eps = [(0, True, 10.0), (1, False, 3000.0), (2, False, 6000.0)]
+    run = m.run_row(_write(tmp_path / "runs" / "v-s0", eps, evidence=False))
+    ev = m.run_row(_write(tmp_path / "figs" / "v-s0", eps, evidence=True))
+    assert run == ev
+    assert (run["episodes"], run["laps"], run["first_lap_episode"], run["failures"]) == (3, 3, 2, 1)
+    assert run["best_lap_s"] == 71.0
+
+
+def test_variant_row_totals_over_seeds(tmp_path):
+    m = _module()
+    seeds = {"v-s0": [(0, True, 5.0), (1, False, 3000.0)], "v-s1": [(0, True, 7.0), (0, True, 9.0)]}
+    rows = [m.run_row(_write(tmp_path / name, eps, True)) for name, eps in seeds.items()]
+    text = m.table(rows)
+    assert "| v (2) | 1 / 3 / 4 |" in text  # laps / failures / episodes of both seeds
+    assert "| v-s1 | 2 | 0 | - | 2 |" in text  # no lap: first lap '-'
+
+
+def test_refuses_a_directory_that_is_not_a_run(tmp_path):
+    m = _module()
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SystemExit, match="empty"):
+        m.main([str(tmp_path / "empty")])
+
+
+def test_png_draws_the_seeds(tmp_path):
+    pytest.importorskip("matplotlib")
+    m = _module()
+    a = _write(tmp_path / "a-s0", [(0, True, 5.0), (1, False, 3000.0)], True)
+    b = _write(tmp_path / "b-s0", [(0, True, 5.0)], True)
+    out = tmp_path / "seeds.png"
+    m.main([str(a), str(b), "--png", str(out), "--md", str(tmp_path / "t.md")])
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "| a (1) | 1 / 1 / 2 |" in (tmp_path / "t.md").read_text()
