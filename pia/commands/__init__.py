@@ -7,6 +7,8 @@ import importlib
 import pkgutil
 import sys
 
+from pia import compile_cache
+
 DESCRIPTION = (
     "pia: one command for the whole PIA-MBRL pipeline (`python cli.py` in a checkout, `pia` "
     "once installed). `--help` after a sub-command lists its flags."
@@ -20,7 +22,10 @@ def register_all(subparsers) -> None:
 
 
 def main(argv: list[str] | None = None, prog: str = "cli.py") -> int:
-    """Parse `argv` (default sys.argv[1:]) and run the sub-command; returns the exit code."""
+    """Parse `argv` (default sys.argv[1:]) and run the sub-command; returns the exit code.
+    JAX's persistent compilation cache is on (pia.compile_cache: `PIA_JAX_CACHE_DIR=` turns
+    it off)."""
+    compile_cache.enable()
     parser = argparse.ArgumentParser(prog=prog, description=DESCRIPTION)
     subparsers = parser.add_subparsers(dest="command", required=True)
     register_all(subparsers)
