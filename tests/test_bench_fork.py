@@ -1,6 +1,7 @@
 """bench/fork_finetune.py: a fork of a pretrained run under other finetuning or planning
 options resumes at finetuning (the run's checks accept it as the run those flags make), and
-a change to anything pretraining reads is refused."""
+a change to anything pretraining reads is refused. bench/zero_shot_variants.py, on the same
+pretrained run: its episode at the run's own horizon is the run's first finetuning episode."""
 
 from __future__ import annotations
 
@@ -15,13 +16,15 @@ import cli
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _fork_module():
-    spec = importlib.util.spec_from_file_location(
-        "fork_finetune", ROOT / "bench" / "fork_finetune.py"
-    )
+def _bench_module(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "bench" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def _fork_module():
+    return _bench_module("fork_finetune")
 
 
 def test_fork_finetunes_without_pretraining_again(tmp_path, capsys):
@@ -29,6 +32,13 @@ def test_fork_finetunes_without_pretraining_again(tmp_path, capsys):
     src, dst = tmp_path / "src", tmp_path / "dst"
     assert cli.main(["build-buffer", "--preset", "smoke", "--run-dir", str(src)]) == 0
     assert cli.main(["pretrain", "--preset", "smoke", "--run-dir", str(src)]) == 0
+    zero_shot = _bench_module("zero_shot_variants")
+    capsys.readouterr()
+    zero_shot.main([str(src), "--horizons", "3", "1"])
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [(r["horizon"], r["trained_horizon"]) for r in rows] == [(3, 3), (1, 3)]
+    with pytest.raises(SystemExit, match="not a horizon"):
+        zero_shot.main([str(src), "--horizons", "0"])
     fork.fork(src, dst, ["finetune.actor=prior", "agent.max_std=0.5", "agent.prior_mean=true"])
     meta = json.loads((dst / "checkpoints" / "pretrained.json").read_text())
     assert meta["config"]["max_std"] == 0.5 and meta["config"]["prior_mean"] is True
@@ -40,6 +50,11 @@ def test_fork_finetunes_without_pretraining_again(tmp_path, capsys):
     assert stages >= {"pretrain", "finetune"}
     assert cli.main(["finetune", "--preset", "smoke", "--run-dir", str(dst)]) != 0  # old flags
     assert "another configuration" in capsys.readouterr().err
+    # the source's own first finetuning episode is the one zero_shot_variants drove at H 3
+    assert cli.main(["finetune", "--preset", "smoke", "--run-dir", str(src)]) == 0
+    first = json.loads((src / "episodes" / "finetune-0000.json").read_text())
+    ours = (first["episode_steps"], round(first["distance_m"], 1))
+    assert ours == (rows[0]["steps"], rows[0]["distance_m"])
 
 
 @pytest.mark.parametrize("change", ["agent.discount=0.9", "buffer.episodes=3", "seed=1", "x"])
