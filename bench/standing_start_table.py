@@ -72,6 +72,14 @@ def variant(name: str) -> str:
     return re.sub(r"-s\d+$", "", name)
 
 
+def by_variant(rows: list[dict]) -> dict[str, list[dict]]:
+    """Rows grouped by variant, variants and seeds in the order given."""
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(variant(r["run"]), []).append(r)
+    return groups
+
+
 COLUMNS = [
     ("episodes", "ep"),
     ("laps", "laps"),
@@ -96,9 +104,7 @@ def table(rows: list[dict]) -> str:
     lines = [head, "|" + "---|" * (len(COLUMNS) + 1)]
     for r in rows:
         lines.append(f"| {r['run']} | " + " | ".join(fmt(r.get(k)) for k, _ in COLUMNS) + " |")
-    groups: dict[str, list[dict]] = {}
-    for r in rows:
-        groups.setdefault(variant(r["run"]), []).append(r)
+    groups = by_variant(rows)
     lines += ["", "| variant (seeds) | laps / failures / episodes, all seeds | "
               + " | ".join(c[1] for c in COLUMNS) + " |"]  # fmt: skip
     lines.append("|" + "---|" * (len(COLUMNS) + 2))
@@ -128,9 +134,7 @@ def figure(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    groups: dict[str, list[dict]] = {}
-    for r in rows:
-        groups.setdefault(variant(r["run"]), []).append(r)
+    groups = by_variant(rows)
     names = list(groups)
     most = max(r["episodes"] for r in rows)
     panels = [("laps", "laps (all episodes)"), ("failures", "failures"),

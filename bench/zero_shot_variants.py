@@ -23,7 +23,6 @@ import time
 from pathlib import Path
 
 from pia.pipeline import finetune as ft
-from pia.pipeline.buffer import SOURCES, track_vocab
 from pia.pipeline.methods import planner_agent
 from pia.pipeline.pretrain import load_agent
 from pia.pipeline.rundir import RunDir
@@ -45,8 +44,7 @@ def main(argv: list[str] | None = None) -> None:
             cfg, finetune=dataclasses.replace(cfg.finetune, dynamics=args.dynamics)
         )
     agent = planner_agent(cfg).module
-    track_id = track_vocab(cfg).index(cfg.finetune.track)
-    source_id = SOURCES.index(ft.source_name(cfg))
+    track_id, source_id = ft.task_ids(cfg)
     env = ft.make_env(cfg)
     for h in args.horizons or [tcfg.horizon]:
         if h < 1:

@@ -1,31 +1,23 @@
 """Test tiers (STYLE.md #11): the fast default set always runs; `--slow` adds the long ones."""
 
 import os
-import sys
 from pathlib import Path
 
 import pytest
+
+from pia import compile_cache
 
 # JAX's persistent compilation cache, shared by the xdist workers and by the processes the
 # tests spawn (experiment cells, CLI runs): a program compiled once in the suite is loaded,
 # not compiled again, in the next process or for the next jit object of the same program.
 # The cached executable is the compiled one, so results are the same bit for bit. It lives
 # in the git-ignored .pytest_cache; set JAX_COMPILATION_CACHE_DIR to move it, or to "" to
-# turn it off.
-_JAX_CACHE = {
-    "JAX_COMPILATION_CACHE_DIR": str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax"),
-    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0.2",  # JAX's default 1 s skips most
-}
-for _name, _value in _JAX_CACHE.items():
-    os.environ.setdefault(_name, _value)
-if "jax" in sys.modules:  # imported before this file (a plugin): tell its config directly
-    import jax
-
-    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"] or None)
-    jax.config.update(
-        "jax_persistent_cache_min_compile_time_secs",
-        float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]),
-    )
+# turn it off. pia.compile_cache keeps that setting and tells JAX (also one imported before
+# this file, by a plugin), as it does for the command line.
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax")
+)
+compile_cache.enable()
 
 
 def pytest_addoption(parser):

@@ -56,6 +56,17 @@ def make_env(cfg: RunConfig):
                      config=cfg.finetune_env())  # fmt: skip
 
 
+def task_ids(cfg: RunConfig) -> tuple[int, int]:
+    """(track id, source id) of the finetuning task in the agent's task vector; ValueError
+    when finetune.track is not one of the run's tracks."""
+    vocab = track_vocab(cfg)
+    if cfg.finetune.track not in vocab:
+        raise ValueError(
+            f"finetune.track {cfg.finetune.track!r} is not in the experiment's tracks {vocab}"
+        )
+    return vocab.index(cfg.finetune.track), SOURCES.index(source_name(cfg))
+
+
 def episode_seed(cfg: RunConfig, k: int) -> int:
     """Seed of finetuning episode k (its start, for rolling starts): the report's baseline
     rows drive from the same seeds."""
@@ -173,11 +184,7 @@ def finetune(run: RunDir, cfg: RunConfig) -> dict:
         else np.random.default_rng(cfg.seed + 2)
     )
     record = provenance(run, cfg)
-    vocab = track_vocab(cfg)
-    if f.track not in vocab:
-        raise ValueError(f"finetune.track {f.track!r} is not in the experiment's tracks {vocab}")
-    track_id = vocab.index(f.track)
-    source_id = SOURCES.index(source_name(cfg))
+    track_id, source_id = task_ids(cfg)
     offline = None
     if needs_buffer(cfg.method):
         datasets = open_offline(run, cfg.seed, offline_sources(cfg))
