@@ -21,9 +21,8 @@ import numpy as np
 
 from pia.env.driver import ReferenceDriver, drive
 from pia.env.vector import RacingVectorEnv
-from pia.pipeline.buffer import SOURCES, track_vocab
 from pia.pipeline.config import RunConfig
-from pia.pipeline.finetune import source_name
+from pia.pipeline.finetune import task_ids
 
 
 def planner_policy(
@@ -38,8 +37,8 @@ def planner_policy(
 
     state, tcfg = agent.load(path)
     tcfg = tcfg.replace(**planner) if planner else tcfg
-    track_ids = [track_vocab(cfg).index(cfg.finetune.track)] * num_cars
-    source_ids = [SOURCES.index(source_name(cfg))] * num_cars
+    track_id, source_id = task_ids(cfg)
+    track_ids, source_ids = [track_id] * num_cars, [source_id] * num_cars
     box = {"state": state, "mean": agent.initial_mean(tcfg, num_cars, 3), "first": True}
 
     def policy(core) -> np.ndarray:

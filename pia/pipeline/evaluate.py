@@ -5,9 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pia.pipeline.buffer import SOURCES, track_vocab
 from pia.pipeline.config import RunConfig
-from pia.pipeline.finetune import make_env, run_episode, source_name
+from pia.pipeline.finetune import make_env, run_episode, task_ids
 from pia.pipeline.pretrain import load_agent
 from pia.pipeline.rundir import RunDir, write_json_atomic
 from pia.progress import Progress
@@ -31,7 +30,7 @@ def evaluate(run: RunDir, cfg: RunConfig, checkpoint: Path | None = None) -> dic
     path = checkpoint or latest_checkpoint(run)
     state, tcfg, _ = load_agent(path, run, cfg, keys=("track_vocab",))
     f = cfg.finetune
-    track_id = track_vocab(cfg).index(f.track)
+    track_id, source_id = task_ids(cfg)
     env = make_env(cfg)
     summaries = []
     try:
@@ -42,7 +41,7 @@ def evaluate(run: RunDir, cfg: RunConfig, checkpoint: Path | None = None) -> dic
                     state,
                     tcfg,
                     track_id,
-                    SOURCES.index(source_name(cfg)),
+                    source_id,
                     seed=10_000_019 + k,
                     explore=False,
                     bar=bar,

@@ -18,7 +18,6 @@ import dataclasses
 
 import numpy as np
 
-from pia.pipeline.buffer import SOURCES, track_vocab
 from pia.pipeline.config import RunConfig
 
 DATA_PROBES = 64
@@ -30,23 +29,23 @@ TRANSITION_PROBE_SEED = 20261216
 def build_probes(cfg: RunConfig, offline_sampler) -> dict[str, tuple[np.ndarray, ...]]:
     """{name: (obs (S, 125), track_id (S,), source_id (S,))} for `probe_metrics`."""
     from pia.env.racing import RacingEnv
-    from pia.pipeline.finetune import source_name
+    from pia.pipeline.finetune import task_ids
 
     f = cfg.finetune
     rest_env = dataclasses.replace(cfg.finetune_env(), start="line")  # the paper's start
     env = RacingEnv(track=f.track, dynamics=f.dynamics, config=rest_env)
     obs, _ = env.reset(seed=0)
     env.close()
-    vocab = track_vocab(cfg)
+    track_id, source_id = task_ids(cfg)
     one = np.ones(1, np.int32)
-    rest = (obs[None], one * vocab.index(f.track), one * SOURCES.index(source_name(cfg)))
+    rest = (obs[None], one * track_id, one * source_id)
     batch = offline_sampler.sample(np.random.default_rng(DATA_PROBE_SEED), DATA_PROBES)
     data = (batch["obs"][:, 0], batch["track_id"], batch["source_id"])
     probes = {"rest": rest, "data": data}
     b = offline_sampler.sample(np.random.default_rng(TRANSITION_PROBE_SEED), TRANSITION_PROBES)
     moves = (b["obs"][:, 0], b["action"][:, 0], b["obs"][:, 1], b["track_id"], b["source_id"])
     probes["data_dyn"] = moves
-    on_task = b["track_id"] == vocab.index(f.track)
+    on_task = b["track_id"] == track_id
     if on_task.any():
         probes["task_dyn"] = tuple(x[on_task] for x in moves)
     return probes
