@@ -3,7 +3,10 @@
 The lower bound is a bare MPPI of the same shapes (encoder, dynamics, reward, policy and two Q
 MLPs of the preset's widths, same N, H, iterations, elites) with none of the implementation's
 structure (no task vector, no ensemble vmap, no warm-start plumbing). Calls alternate between
-all variants so all see the same machine load. Prints medians (ms) and the overhead ratio.
+all variants so all see the same machine load. Prints medians (ms) and the overhead ratio;
+for each update also XLA's flop count and the rate it runs at, against two dense layers of
+the preset's MLP width over batch x (H + 1) rows in the same run (bench/flops.py): near 1,
+the update is bound by its arithmetic.
 Usage: python bench/bench_tdmpc2.py [--presets tiny small paper] [--repeats 20]
 """
 
@@ -11,17 +14,23 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pia.env.actions import ACT_DIM  # the racing env: [steer, throttle, brake]
-from pia.env.observation import OBS_DIM  # its 125 ACGym channels
-from pia.tdmpc2 import agent, config
-from pia.tdmpc2 import world_model as wm
-from pia.tdmpc2.planner import plan
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from flops import compiled_flops, matmul_rate  # noqa: E402
+
+from pia.env.actions import ACT_DIM  # noqa: E402  (the racing env: [steer, throttle, brake])
+from pia.env.observation import OBS_DIM  # noqa: E402  (its 125 ACGym channels)
+from pia.tdmpc2 import agent, config  # noqa: E402
+from pia.tdmpc2 import world_model as wm  # noqa: E402
+from pia.tdmpc2.planner import plan  # noqa: E402
 
 
 def _mlp_init(key, dims):
@@ -145,7 +154,8 @@ def bench_plan(name: str, repeats: int) -> dict:
     return out
 
 
-def bench_update(name: str, batch_size: int, repeats: int) -> float:
+def bench_update(name: str, batch_size: int, repeats: int) -> dict[str, float]:
+    """Median ms of one update, its flop count and rate, and the dense-layer rate."""
     cfg = config.preset(name, batch_size=batch_size)
     state = agent.init(jax.random.PRNGKey(0), cfg, OBS_DIM, ACT_DIM)
     rng = np.random.default_rng(0)
@@ -169,7 +179,18 @@ def bench_update(name: str, batch_size: int, repeats: int) -> float:
         holder[0], m = agent.update_jit(holder[0], cfg, batch)
         return m
 
-    return _median_ms(step, repeats)
+    ms = _median_ms(step, repeats)
+    flops = compiled_flops(agent.update_jit, state, cfg, batch)
+    rows = batch_size * (H + 1)
+    dense = matmul_rate(rows, cfg.mlp_dim) / 1e9
+    b = f"batch{batch_size}"
+    return {
+        f"update_ms/{b}": ms,
+        f"update_gflop/{b}": flops / 1e9,
+        f"update_gflop_per_s/{b}": flops / ms / 1e6,
+        f"dense_gflop_per_s/{rows}x{cfg.mlp_dim}": dense,
+        f"ratio/update rate vs dense layers/{b}": flops / ms / 1e6 / dense,
+    }
 
 
 def main() -> None:
@@ -186,7 +207,7 @@ def main() -> None:
     for name in args.presets:
         r = bench_plan(name, args.repeats)
         for b in args.batches:
-            r[f"update_ms/batch{b}"] = bench_update(name, b, max(3, args.repeats // 4))
+            r.update(bench_update(name, b, max(3, args.repeats // 4)))
         results[name] = r
         print(name, json.dumps({k: round(v, 3) for k, v in r.items()}), flush=True)
     if args.json:

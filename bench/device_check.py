@@ -106,10 +106,10 @@ def main() -> None:
     plan = bench_plan(args.preset, args.repeats)
     results["plan_ms"] = {k: round(v, 3) for k, v in plan.items()}
     print("plan:", json.dumps(results["plan_ms"]), flush=True)
-    results["update_ms_batch1024"] = round(
-        bench_update(args.preset, 1024, max(3, args.repeats // 4)), 3
-    )
-    print("update, batch 1024 (ms):", results["update_ms_batch1024"], flush=True)
+    update = bench_update(args.preset, 1024, max(3, args.repeats // 4))
+    results["update_ms_batch1024"] = round(update["update_ms/batch1024"], 3)
+    results["update_batch1024"] = {k: round(v, 4) for k, v in update.items()}
+    print("update, batch 1024:", json.dumps(results["update_batch1024"]), flush=True)
     ms = plan["plan_ms/tdmpc2"]
     budget = {"plan_ms/tdmpc2 <= 10 (GPU target)": ms <= 10.0,
               "plan_ms/tdmpc2 <= 40 (real-time, 25 Hz)": ms <= 40.0}  # fmt: skip
