@@ -5,8 +5,8 @@ of the whole online loop (Pendulum-v1, and optionally the racing env).
     python bench/bench_sac.py [--racing] [--repeats 3]
 
 Prints one line per figure and the ratios against K = 1; timings exclude compilation (a
-warm-up call precedes each measurement) and take the best of `--repeats`. Also XLA's flop
-count of one update and the rate it runs at, against the rate of two dense layers of the
+warm-up call precedes each measurement) and take the best of `--repeats`. Also the matrix
+products' FLOPs of one update and the rate they run at, against two dense layers of the
 networks' width at the same batch in the same run (bench/flops.py): near 1, the update is
 bound by its arithmetic.
 """
@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from flops import compiled_flops, matmul_rate  # noqa: E402
+from flops import matmul_flops, matmul_rate  # noqa: E402
 
 from pia.env.actions import ACT_DIM  # noqa: E402  (the racing env: [steer, throttle, brake])
 from pia.env.observation import OBS_DIM  # noqa: E402  (its 125 ACGym channels)
@@ -81,10 +81,10 @@ def bench_updates(cfg: SACConfig, repeats: int, total: int = 256) -> dict[str, f
 
         out[f"updates_per_s/K={k}"] = calls * k / _best(run, repeats)
         if k == 1:
-            flops = compiled_flops(agent.update, state, cfg, one)
+            flops = matmul_flops(lambda s, b: agent.update(s, cfg, b), state, one)
             width = max(cfg.q_hidden)
-            out["update_gflop"] = flops / 1e9
-            out["update_gflop_per_s/K=1"] = out["updates_per_s/K=1"] * flops / 1e9
+            out["update_matmul_gflop"] = flops / 1e9
+            out["update_matmul_gflop_per_s/K=1"] = out["updates_per_s/K=1"] * flops / 1e9
             out[f"dense_gflop_per_s/{cfg.batch_size}x{width}"] = (
                 matmul_rate(cfg.batch_size, width) / 1e9
             )
@@ -145,7 +145,7 @@ def main() -> None:
             "pia/Racing-v0", 32, 3200, 0.25, 8, track="oval", start="random"
         )
     dense = next(v for k, v in res.items() if k.startswith("dense_gflop_per_s/"))
-    res["ratio/update rate vs dense layers"] = res["update_gflop_per_s/K=1"] / dense
+    res["ratio/update rate vs dense layers"] = res["update_matmul_gflop_per_s/K=1"] / dense
     base = res["updates_per_s/K=1"]
     for k in (8, 32):
         res[f"ratio/updates K={k} vs K=1"] = res[f"updates_per_s/K={k}"] / base

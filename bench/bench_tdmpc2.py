@@ -4,9 +4,9 @@ The lower bound is a bare MPPI of the same shapes (encoder, dynamics, reward, po
 MLPs of the preset's widths, same N, H, iterations, elites) with none of the implementation's
 structure (no task vector, no ensemble vmap, no warm-start plumbing). Calls alternate between
 all variants so all see the same machine load. Prints medians (ms) and the overhead ratio;
-for each update also XLA's flop count and the rate it runs at, against two dense layers of
-the preset's MLP width over batch x (H + 1) rows in the same run (bench/flops.py): near 1,
-the update is bound by its arithmetic.
+for the plan without penalty and each update also its matrix products' FLOPs and their rate,
+against two dense layers of the preset's MLP width (over N samples, or batch x (H + 1) rows)
+in the same run (bench/flops.py): near 1, the call is bound by its arithmetic.
 Usage: python bench/bench_tdmpc2.py [--presets tiny small paper] [--repeats 20]
 """
 
@@ -24,12 +24,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from flops import compiled_flops, matmul_rate  # noqa: E402
+from flops import matmul_flops, matmul_rate  # noqa: E402
 
 from pia.env.actions import ACT_DIM  # noqa: E402  (the racing env: [steer, throttle, brake])
 from pia.env.observation import OBS_DIM  # noqa: E402  (its 125 ACGym channels)
 from pia.tdmpc2 import agent, config  # noqa: E402
 from pia.tdmpc2 import world_model as wm  # noqa: E402
+from pia.tdmpc2.math import mish  # noqa: E402
 from pia.tdmpc2.planner import plan  # noqa: E402
 
 
@@ -45,7 +46,7 @@ def _mlp(layers, x):
     for w, b in layers[:-1]:
         x = x @ w + b
         x = (x - x.mean(-1, keepdims=True)) * jax.lax.rsqrt(x.var(-1, keepdims=True) + 1e-5)
-        x = x * jnp.tanh(jax.nn.softplus(x))
+        x = mish(x)  # the activation is math, not structure: the same function as pia's
     w, b = layers[-1]
     return x @ w + b
 
@@ -148,9 +149,20 @@ def bench_plan(name: str, repeats: int) -> dict:
             return plan(state.params, cfg, obs, task, mean, first, jnp.float32(1.0), key)
 
         fns[f"plan_ms/{form}"] = ours
+        if form == "none":
+            flops = matmul_flops(
+                lambda p, o, c=cfg, t=task, m=mean, f=first: plan(p, c, o, t, m, f, 1.0, key),
+                state.params, obs,
+            )  # fmt: skip
     fns["plan_ms/minimal_mppi"] = lambda: baseline(obs[0], key)
     out = _interleaved_ms(fns, repeats)
     out["plan_overhead/none_vs_minimal"] = out["plan_ms/none"] / out["plan_ms/minimal_mppi"] - 1
+    cfg = config.preset(name)
+    dense = matmul_rate(cfg.num_samples, cfg.mlp_dim) / 1e9
+    out["plan_matmul_gflop/none"] = flops / 1e9
+    out["plan_matmul_gflop_per_s/none"] = flops / out["plan_ms/none"] / 1e6
+    out[f"dense_gflop_per_s/{cfg.num_samples}x{cfg.mlp_dim}"] = dense
+    out["ratio/plan rate vs dense layers/none"] = out["plan_matmul_gflop_per_s/none"] / dense
     return out
 
 
@@ -180,14 +192,14 @@ def bench_update(name: str, batch_size: int, repeats: int) -> dict[str, float]:
         return m
 
     ms = _median_ms(step, repeats)
-    flops = compiled_flops(agent.update_jit, state, cfg, batch)
+    flops = matmul_flops(lambda s, b: agent.update_jit(s, cfg, b), state, batch)
     rows = batch_size * (H + 1)
     dense = matmul_rate(rows, cfg.mlp_dim) / 1e9
     b = f"batch{batch_size}"
     return {
         f"update_ms/{b}": ms,
-        f"update_gflop/{b}": flops / 1e9,
-        f"update_gflop_per_s/{b}": flops / ms / 1e6,
+        f"update_matmul_gflop/{b}": flops / 1e9,
+        f"update_matmul_gflop_per_s/{b}": flops / ms / 1e6,
         f"dense_gflop_per_s/{rows}x{cfg.mlp_dim}": dense,
         f"ratio/update rate vs dense layers/{b}": flops / ms / 1e6 / dense,
     }

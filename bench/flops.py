@@ -1,31 +1,75 @@
-"""Arithmetic of a jitted call and the rate this machine reaches on dense layers (issue 18).
+"""Matrix-product arithmetic of a call and the rate this machine reaches on dense layers
+(issue 18: is a learning loop bound by its arithmetic, or by something engineering removes?).
 
-Whether a learning loop can be made faster by engineering, or only by doing less
-arithmetic, is a measurement: XLA's own count of a compiled call's floating-point operations
-(`cost_analysis()["flops"]`: a multiply-add counts 2, an elementwise op 1, a transcendental
-its own count), divided by its time, against the rate the same process reaches on a chain
-of dense layers of the model's width (`matmul_rate`), timed in the same run so that both see
-the same load. A call near the dense rate is bound by its arithmetic: only less of it
-(smaller batches, narrower nets, fewer updates) makes it faster.
+`matmul_flops` counts the floating-point operations of every matrix product (`dot_general`,
+2 per multiply-add) in the call's jaxpr, backward passes included, with each `scan` body
+counted `length` times and a `cond` by its costliest branch. (XLA's own
+`cost_analysis()["flops"]` counts a loop body once whatever its trip count, so it
+understates MPPI's iterations and a TD-MPC2 update's latent rollout; it also counts
+elementwise work, which these figures leave out on purpose.) `matmul_rate` times two dense
+float32 layers of a given width in the same process, so a call's matmul FLOP / its time,
+over that rate, is the share of the call's time that its matrix products would take at
+this machine's dense speed: near 1, the call is bound by its arithmetic, and only less of
+it (smaller batches, narrower nets, fewer updates) makes it faster.
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 import jax
 import jax.numpy as jnp
+from jax.extend import core as jcore
 
 
-def compiled_flops(jitted, *args, **kwargs) -> float:
-    """XLA's count of floating-point operations of one call of `jitted` (a `jax.jit`
-    function) on these arguments; ValueError if the backend reports none."""
-    analysis = jitted.lower(*args, **kwargs).compile().cost_analysis()
-    if isinstance(analysis, list):  # older jax: one dict per device program
-        analysis = analysis[0]
-    flops = float((analysis or {}).get("flops", 0.0))
+def _dot_flops(eqn) -> float:
+    (contract, _), _ = eqn.params["dimension_numbers"]
+    lhs = eqn.invars[0].aval.shape
+    out = eqn.outvars[0].aval.shape
+    return 2.0 * math.prod(out) * math.prod(lhs[d] for d in contract)
+
+
+def _sub_jaxprs(value):
+    """The jaxprs held by one equation parameter (a jaxpr, a closed jaxpr, or a tuple)."""
+    if isinstance(value, jcore.ClosedJaxpr):
+        return [value.jaxpr]
+    if isinstance(value, jcore.Jaxpr):
+        return [value]
+    if isinstance(value, tuple | list):
+        return [j for v in value for j in _sub_jaxprs(v)]
+    return []
+
+
+def _jaxpr_flops(jaxpr, loops: list) -> float:
+    total = 0.0
+    for eqn in jaxpr.eqns:
+        name = eqn.primitive.name
+        if name == "dot_general":
+            total += _dot_flops(eqn)
+            continue
+        if name == "cond":
+            total += max(_jaxpr_flops(j, loops) for j in _sub_jaxprs(eqn.params["branches"]))
+            continue
+        inner = sum(_jaxpr_flops(j, loops) for v in eqn.params.values() for j in _sub_jaxprs(v))
+        if name == "scan":
+            inner *= eqn.params["length"]
+        elif name == "while" and inner:
+            loops.append(inner)  # trip count unknown before running: counted once
+        total += inner
+    return total
+
+
+def matmul_flops(fn, *args) -> float:
+    """FLOPs of the matrix products of one call fn(*args) (statics closed over in `fn`);
+    ValueError if it has none, or if a `while` loop with matrix products leaves the count
+    open (its trip count is known only at run time)."""
+    loops: list[float] = []
+    flops = _jaxpr_flops(jax.make_jaxpr(fn)(*args).jaxpr, loops)
+    if loops:
+        raise ValueError(f"{len(loops)} while loop(s) with matrix products: the count is open")
     if flops <= 0:
-        raise ValueError(f"the backend reports no flop count for {jitted}")
+        raise ValueError("the call has no matrix products")
     return flops
 
 

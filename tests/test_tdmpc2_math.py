@@ -2,6 +2,7 @@
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from pia.tdmpc2 import losses
 from pia.tdmpc2.config import TDMPC2Config, preset
 from pia.tdmpc2.math import (
     gaussian_logprob,
+    mish,
     simnorm,
     soft_ce,
     squash_log_std,
@@ -26,6 +28,31 @@ def test_symlog_symexp_round_trip():
     x = jnp.array([-1e4, -3.5, -1e-3, 0.0, 2e-3, 1.0, 250.0])
     np.testing.assert_allclose(symexp(symlog(x)), x, rtol=1e-5, atol=1e-6)
     assert float(symlog(jnp.float32(math.e - 1))) == pytest.approx(1.0)
+
+
+def _mish_f64(x: np.ndarray) -> np.ndarray:
+    """The definition x tanh(softplus(x)) in float64 (softplus stable for large x)."""
+    return x * np.tanh(np.logaddexp(0.0, x))
+
+
+def test_mish_is_x_tanh_softplus_x_to_float32_precision():
+    x = np.concatenate([np.linspace(-40, 40, 200_001), [-1e4, -88.0, 19.99, 20.0, 20.01, 1e4]])
+    got = np.asarray(mish(jnp.asarray(x, jnp.float32)), np.float64)
+    ref = _mish_f64(x.astype(np.float32).astype(np.float64))
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(got, ref, rtol=4e-7, atol=1e-30)  # XLA flushes denormals
+    direct = np.asarray(jnp.asarray(x, jnp.float32) * jnp.tanh(jax.nn.softplus(x)), np.float64)
+    assert np.abs(got - ref).max() <= 1.5 * np.abs(direct - ref).max()  # no worse than before
+
+
+def test_mish_gradient_is_the_definition_s_and_finite_everywhere():
+    x = np.concatenate([np.linspace(-30, 30, 6001), [-1e4, 20.0, 1e4]]).astype(np.float32)
+    grad = np.asarray(jax.vmap(jax.grad(mish))(jnp.asarray(x)), np.float64)
+    assert np.all(np.isfinite(grad))
+    x64 = x.astype(np.float64)
+    sp = np.logaddexp(0.0, x64)
+    ref = np.tanh(sp) + x64 * (1 - np.tanh(sp) ** 2) / (1 + np.exp(-x64))  # d/dx x tanh(sp)
+    np.testing.assert_allclose(grad, ref, rtol=1e-5, atol=2e-6)
 
 
 def test_two_hot_round_trip_and_weights():

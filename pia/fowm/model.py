@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from pia.fowm.config import FOWMConfig
+from pia.tdmpc2.math import mish  # x tanh(softplus(x)), one exponential
 
 Layer = dict[str, jax.Array]
 Net = list[Layer]
@@ -44,10 +45,6 @@ def _dense(layer: Layer, x: jax.Array) -> jax.Array:
     mean = jnp.mean(x, axis=-1, keepdims=True)
     var = jnp.mean((x - mean) ** 2, axis=-1, keepdims=True)
     return (x - mean) * jax.lax.rsqrt(var + LN_EPS) * layer["ln_scale"] + layer["ln_bias"]
-
-
-def mish(x: jax.Array) -> jax.Array:
-    return x * jnp.tanh(jax.nn.softplus(x))
 
 
 def _init_mlp(key, n_in: int, hidden: int, n_out: int, out_norm=False, zero_out=False) -> Net:

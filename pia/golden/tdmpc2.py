@@ -38,7 +38,14 @@ TOLERANCES = {
     "z": tol(1e-6, "simplex weight", "float32 matmul + softmax"),
     "z_next": tol(1e-6, "simplex weight", "float32 matmul + softmax"),
     "reward_logits": tol(1e-5, "logit", "float32 3-layer MLP"),
-    "reward": tol(1e-5, "reward", "decoded logits, symexp near 0"),
+    "reward": tolerance(
+        1e-5,
+        3e-5,
+        "reward",
+        "decoded logits: symexp of the expected bin amplifies the logits' last bits by "
+        "~|r|, as for q; measured 5.3e-5 at |r| ~ 31.5 when mish's float32 evaluation changed "
+        "from tanh(softplus(x)) to its one-exponential form (2026-12-24)",
+    ),
     "q_logits": tol(1e-5, "logit", "float32 3-layer MLP"),
     "q": tolerance(
         1e-5,

@@ -65,9 +65,38 @@ def simnorm(x: jax.Array, group_dim: int) -> jax.Array:
     return jax.nn.softmax(groups, axis=-1).reshape(shape)
 
 
+MISH_EXP_CAP = 20.0
+"""exp(x) is capped here: above it tanh(softplus(x)) is 1 in float32 (1 - 8e-18 at 20), so
+mish(x) = x and its derivative 1 come out exactly and nothing overflows."""
+
+
+def _tanh_softplus(x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(tanh(softplus(x)), e = exp(min(x, cap))) with one exponential, by the identity
+    tanh(log(1 + e)) = ((1 + e)^2 - 1) / ((1 + e)^2 + 1) = n / (n + 2), n = e (e + 2)."""
+    e = jnp.exp(jnp.minimum(x, MISH_EXP_CAP))
+    n = e * (e + 2.0)
+    return n / (n + 2.0), e
+
+
+@jax.custom_jvp
 def mish(x: jax.Array) -> jax.Array:
-    """Mish activation x * tanh(softplus(x)) (Table 18: LayerNorm + Mish)."""
-    return x * jnp.tanh(jax.nn.softplus(x))
+    """Mish activation x tanh(softplus(x)) (Table 18: LayerNorm + Mish).
+
+    One exponential (`_tanh_softplus`) instead of `jnp.tanh(jax.nn.softplus(x))`, whose
+    softplus (a logaddexp) and tanh cost ~5x more CPU time than the rest of a layer's
+    elementwise work; the same function within 4e-7 relative of the float64 definition, as
+    the direct form (tests/test_tdmpc2_math.py). The derivative is given in closed form,
+    tanh(sp) + x (1 - tanh(sp)^2) sigmoid(x), from the same exponential: left to autodiff,
+    a select-based form made a `cpu`-preset update 1.6x slower (benchmarks.md).
+    """
+    return x * _tanh_softplus(x)[0]
+
+
+@mish.defjvp
+def _mish_jvp(primals, tangents):
+    (x,), (dx,) = primals, tangents
+    t, e = _tanh_softplus(x)
+    return x * t, (t + x * (1.0 - t * t) * (e / (1.0 + e))) * dx
 
 
 def squash_log_std(raw: jax.Array, log_std_min: float, log_std_max: float) -> jax.Array:
