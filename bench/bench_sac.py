@@ -85,9 +85,9 @@ def bench_updates(cfg: SACConfig, repeats: int, total: int = 256) -> dict[str, f
             width = max(cfg.q_hidden)
             out["update_matmul_gflop"] = flops / 1e9
             out["update_matmul_gflop_per_s/K=1"] = out["updates_per_s/K=1"] * flops / 1e9
-            out[f"dense_gflop_per_s/{cfg.batch_size}x{width}"] = (
-                matmul_rate(cfg.batch_size, width) / 1e9
-            )
+            dense = matmul_rate(cfg.batch_size, width) / 1e9
+            out[f"dense_gflop_per_s/{cfg.batch_size}x{width}"] = dense
+            out["ratio/update rate vs dense layers"] = out["update_matmul_gflop_per_s/K=1"] / dense
     return out
 
 
@@ -144,8 +144,6 @@ def main() -> None:
         res["loop_env_steps_per_s/racing-oval N=32 UTD=0.25 K=8"] = bench_loop(
             "pia/Racing-v0", 32, 3200, 0.25, 8, track="oval", start="random"
         )
-    dense = next(v for k, v in res.items() if k.startswith("dense_gflop_per_s/"))
-    res["ratio/update rate vs dense layers"] = res["update_matmul_gflop_per_s/K=1"] / dense
     base = res["updates_per_s/K=1"]
     for k in (8, 32):
         res[f"ratio/updates K={k} vs K=1"] = res[f"updates_per_s/K={k}"] / base

@@ -3,31 +3,20 @@ the dense-layer rate they are compared with (issue 18's "arithmetic-bound or not
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import jax
 import jax.numpy as jnp
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("flops", ROOT / "bench" / "flops.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from bench_scripts import load_bench
 
 
 def test_a_matmul_is_two_flops_per_multiply_add_batched_or_not():
-    count = _module().matmul_flops
+    count = load_bench("flops").matmul_flops
     assert count(jnp.matmul, jnp.ones((8, 16)), jnp.ones((16, 4))) == 2 * 8 * 16 * 4
     assert count(jnp.matmul, jnp.ones((3, 8, 16)), jnp.ones((3, 16, 4))) == 3 * 2 * 8 * 16 * 4
 
 
 def test_a_scan_body_counts_once_per_step_and_jit_and_grad_are_seen_through():
-    count = _module().matmul_flops
+    count = load_bench("flops").matmul_flops
 
     def rollout(x, w):
         return jax.lax.scan(lambda c, _: (jnp.tanh(c @ w), None), x, None, length=6)[0].sum()
@@ -43,11 +32,11 @@ def test_a_cond_counts_its_costliest_branch():
     def f(p, x):
         return jax.lax.cond(p, lambda x: x @ x @ x, lambda x: x @ x, x)
 
-    assert _module().matmul_flops(f, True, jnp.ones((4, 4))) == 2 * 2 * 4 * 4 * 4
+    assert load_bench("flops").matmul_flops(f, True, jnp.ones((4, 4))) == 2 * 2 * 4 * 4 * 4
 
 
 def test_a_while_loop_with_products_and_a_call_without_any_are_refused():
-    flops = _module()
+    flops = load_bench("flops")
 
     def loop(x):
         return jax.lax.while_loop(lambda c: c[0, 0] < 10, lambda c: c @ c, x)
@@ -59,5 +48,5 @@ def test_a_while_loop_with_products_and_a_call_without_any_are_refused():
 
 
 def test_matmul_rate_is_a_positive_rate_in_flop_per_second():
-    rate = _module().matmul_rate(rows=16, width=32, seconds=0.05)
+    rate = load_bench("flops").matmul_rate(rows=16, width=32, seconds=0.05)
     assert 1e6 < rate < 1e14  # any CPU or GPU: between a MFLOP/s and 100 TFLOP/s

@@ -5,26 +5,16 @@ pretrained run: its episode at the run's own horizon is the run's first finetuni
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
+from bench_scripts import load_bench
 
 import cli
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _bench_module(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "bench" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
 
 def _fork_module():
-    return _bench_module("fork_finetune")
+    return load_bench("fork_finetune")
 
 
 def test_fork_finetunes_without_pretraining_again(tmp_path, capsys):
@@ -32,7 +22,7 @@ def test_fork_finetunes_without_pretraining_again(tmp_path, capsys):
     src, dst = tmp_path / "src", tmp_path / "dst"
     assert cli.main(["build-buffer", "--preset", "smoke", "--run-dir", str(src)]) == 0
     assert cli.main(["pretrain", "--preset", "smoke", "--run-dir", str(src)]) == 0
-    zero_shot = _bench_module("zero_shot_variants")
+    zero_shot = load_bench("zero_shot_variants")
     capsys.readouterr()
     zero_shot.main([str(src), "--horizons", "3", "1"])
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]

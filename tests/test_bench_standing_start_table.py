@@ -3,21 +3,11 @@ episodes, read from run directories and from the evidence directories of referen
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _module():
-    path = ROOT / "bench" / "standing_start_table.py"
-    spec = importlib.util.spec_from_file_location("standing_start_table", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from bench_scripts import load_bench
 
 
 def _write(folder: Path, episodes: list[tuple[int, bool, float]], evidence: bool) -> Path:
@@ -35,7 +25,7 @@ def _write(folder: Path, episodes: list[tuple[int, bool, float]], evidence: bool
 
 
 def test_run_and_evidence_directories_give_the_same_row(tmp_path):
-    m = _module()
+    m = load_bench("standing_start_table")
     eps = [(0, True, 10.0), (1, False, 3000.0), (2, False, 6000.0)]
     run = m.run_row(_write(tmp_path / "runs" / "v-s0", eps, evidence=False))
     ev = m.run_row(_write(tmp_path / "figs" / "v-s0", eps, evidence=True))
@@ -45,7 +35,7 @@ def test_run_and_evidence_directories_give_the_same_row(tmp_path):
 
 
 def test_variant_row_totals_over_seeds(tmp_path):
-    m = _module()
+    m = load_bench("standing_start_table")
     seeds = {"v-s0": [(0, True, 5.0), (1, False, 3000.0)], "v-s1": [(0, True, 7.0), (0, True, 9.0)]}
     rows = [m.run_row(_write(tmp_path / name, eps, True)) for name, eps in seeds.items()]
     text = m.table(rows)
@@ -54,7 +44,7 @@ def test_variant_row_totals_over_seeds(tmp_path):
 
 
 def test_refuses_a_directory_that_is_not_a_run(tmp_path):
-    m = _module()
+    m = load_bench("standing_start_table")
     (tmp_path / "empty").mkdir()
     with pytest.raises(SystemExit, match="empty"):
         m.main([str(tmp_path / "empty")])
@@ -62,7 +52,7 @@ def test_refuses_a_directory_that_is_not_a_run(tmp_path):
 
 def test_png_draws_the_seeds(tmp_path):
     pytest.importorskip("matplotlib")
-    m = _module()
+    m = load_bench("standing_start_table")
     a = _write(tmp_path / "a-s0", [(0, True, 5.0), (1, False, 3000.0)], True)
     b = _write(tmp_path / "b-s0", [(0, True, 5.0)], True)
     out = tmp_path / "seeds.png"

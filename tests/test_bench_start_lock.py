@@ -3,22 +3,12 @@ from a run's online buffer beside its episode summaries."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
+from bench_scripts import load_bench
 
 from pia.store import DatasetMeta, DatasetWriter
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("start_lock", ROOT / "bench" / "start_lock.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _episode(steer_per_step: float, length: int = 40) -> np.ndarray:
@@ -29,14 +19,14 @@ def _episode(steer_per_step: float, length: int = 40) -> np.ndarray:
 
 
 def test_lock_step_is_the_first_step_at_lock():
-    m = _module()
+    m = load_bench("start_lock")
     assert m.lock_step(_episode(-0.08), 60, 0.01) == 7  # 7 * 0.08 = 0.56 >= 0.533 - 0.01
     assert m.lock_step(_episode(0.01), 60, 0.01) == -1  # 0.40 after 40 steps
     assert m.lock_step(_episode(-0.08), 5, 0.01) == -1  # outside the window
 
 
 def test_runs_table_pairs_buffer_episodes_with_their_summaries(tmp_path, capsys):
-    m = _module()
+    m = load_bench("start_lock")
     run = tmp_path / "run"
     meta = DatasetMeta(obs_layout="acgym-125-v1", obs_dim=125, act_dim=3,
                        action_semantics="acgym-delta-v1", track_id="oval", source_id="target",
@@ -61,7 +51,7 @@ def test_runs_table_pairs_buffer_episodes_with_their_summaries(tmp_path, capsys)
 
 def test_a_group_no_episode_falls_in_prints_dashes(recwarn):
     """No episode at lock: that row shows n 0 and dashes, without a mean-of-empty warning."""
-    m = _module()
+    m = load_bench("start_lock")
     rows = [{"distance_m": 40.0, "laps": 0}, {"distance_m": 300.0, "laps": 1}]
     assert m.summary([], "at lock") == "| at lock | 0 | - | - | - |"
     assert m.summary(rows, "not at lock") == "| not at lock | 2 | 1 | 170 | 0.50 |"
