@@ -335,3 +335,26 @@ def test_rows_filter_by_label(tmp_path):
     argv = ["experiment", "ablations", "--rows", "ODE G+D", "--seeds", "1", "--status",
             "--root", str(tmp_path)]  # fmt: skip
     assert cli.main(argv) == 0
+
+
+def test_a_root_made_by_another_configuration_of_the_same_command_is_refused(tmp_path):
+    """Cell ids hash the command, not what its preset resolves to: a cell made before a
+    preset changed (issue 14's model widths) must not count as done under the new preset.
+    The plan refuses the root before any work, naming the cell and the key, and leaves the
+    cell as it is; a cell made by the same configuration passes."""
+    import json
+
+    from pia.experiments.plan import validate_argv
+
+    plan = make_plan(EXPERIMENTS["tiny"], tmp_path, seeds=1)
+    run0 = next(c for c in plan.cells if c.kind == "run")
+    run0.run_dir.mkdir(parents=True)
+    blob = validate_argv(run0.argv, "test").experiment_dict()
+    (run0.run_dir / "config.json").write_text(json.dumps(blob))
+    make_plan(EXPERIMENTS["tiny"], tmp_path, seeds=1)  # the same configuration: fine
+    blob["agent"]["preset"] = "cpu"
+    text = json.dumps(blob)
+    (run0.run_dir / "config.json").write_text(text)
+    with pytest.raises(ValueError, match=rf"1 cell\(s\).*{run0.id}.*agent.preset: 'cpu' -> 'tiny'"):
+        make_plan(EXPERIMENTS["tiny"], tmp_path, seeds=1)
+    assert (run0.run_dir / "config.json").read_text() == text

@@ -28,6 +28,24 @@ def test_presets_follow_the_paper_setting():
     assert table["paper"].finetune.max_episode_steps == 15000
 
 
+def test_learning_presets_run_the_cpu_model_and_tiny_only_the_smoke_test():
+    """Issue 14: `tiny` is the test model; every preset that learns runs `cpu` (enc 32 /
+    MLP 64 / latent 32) or larger, with Table 18's proportions of elites (N / 8) and policy
+    trajectories (N x 24 / 512), and the racing presets' FOWM baseline at the agent's widths."""
+    table = presets(TRAIN, TEST)
+    assert table["smoke"].agent.preset == "tiny"
+    for name in ("default", "mini", "ode"):
+        agent = table[name].agent
+        cfg = agent.tdmpc2(num_tracks=2, num_sources=2)
+        assert agent.preset == "cpu", name
+        assert (cfg.enc_dim, cfg.mlp_dim, cfg.latent_dim) == (32, 64, 32), name
+        assert (cfg.num_samples, cfg.iterations, cfg.batch_size) == (256, 4, 256), name
+        assert (cfg.num_elites, cfg.num_pi_trajs) == (32, 12), name
+    for name in ("default", "mini"):
+        fowm = table[name].fowm
+        assert (fowm.enc_dim, fowm.mlp_dim, fowm.latent_dim) == (32, 64, 32), name
+
+
 def test_unknown_config_key_is_named():
     blob = RunConfig().to_dict()
     blob["buffer"]["episods"] = 3

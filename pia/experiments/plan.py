@@ -32,7 +32,7 @@ from pathlib import Path
 from pia.experiments.definitions import Data, Experiment, Row, Task
 from pia.experiments.methods import MethodUnavailable, method_command
 from pia.pipeline.buffer import dataset_names
-from pia.pipeline.config import MAX_SEED
+from pia.pipeline.config import MAX_SEED, RunConfig
 from pia.pipeline.fingerprint import digest
 from pia.pipeline.method_config import ADOPTS_PRETRAINED
 
@@ -191,7 +191,7 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def validate_argv(argv: tuple[str, ...], where: str) -> None:
+def validate_argv(argv: tuple[str, ...], where: str) -> RunConfig:
     """Parse a cell's command and build its RunConfig (every field validated), without
     touching its run directory: ValueError naming the cell and the problem."""
     from pia.commands.pipeline import builtin_presets
@@ -205,9 +205,31 @@ def validate_argv(argv: tuple[str, ...], where: str) -> None:
     if args.preset not in table:
         raise ValueError(f"--preset {args.preset!r}: choose one of {sorted(table)}")
     try:
-        flags.apply(table[args.preset], flags.overrides(args))
+        return flags.apply(table[args.preset], flags.overrides(args))
     except (TypeError, ValueError) as err:
         raise ValueError(f"{where}: {err}") from None
+
+
+def check_made_by_this_config(cells, configs: dict) -> None:
+    """Refuse, before any work, a root whose cells were made by another configuration of the
+    same command (another version of pia's presets, say: the cell ids hash the command, not
+    what its preset resolves to), so a table never mixes results of two configurations and
+    no cell's data is touched. ValueError naming the cells and the differing keys."""
+    from pia.pipeline.rundir import RunDir
+
+    stale = []
+    for c in cells:
+        changes = RunDir(c.run_dir).config_changes(configs[c.argv])
+        if changes:
+            stale.append(f"{c.id} ({'; '.join(changes[:3])})")
+    if stale:
+        more = f" and {len(stale) - 3} more" if len(stale) > 3 else ""
+        raise ValueError(
+            f"{len(stale)} cell(s) of this root were made by another configuration of the "
+            f"same command, usually another version of the preset: {', '.join(stale[:3])}"
+            f"{more}. Their results belong to that configuration: use a new --root, or the "
+            "code that made them (the cells are left as they are)."
+        )
 
 
 def make_plan(
@@ -346,8 +368,9 @@ def make_plan(
         except (ValueError, FileNotFoundError, OSError) as err:
             msg = f"experiment {exp.name!r}: track {track!r} does not load ({err})"
             raise ValueError(msg) from None
-    for c in {c.argv: c for c in cells}.values():
-        validate_argv(c.argv, f"cell {c.id}")
+    configs = {c.argv: validate_argv(c.argv, f"cell {c.id}")
+               for c in {c.argv: c for c in cells}.values()}  # fmt: skip
+    check_made_by_this_config(cells, configs)
     return Plan(exp, preset, seed_list, root, tuple(rows), tuple(tasks), cells, tuple(notes))
 
 

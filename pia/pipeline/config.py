@@ -633,18 +633,19 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
             num_envs=16,
             max_episode_steps=1500,
         ),
-        # gamma of Table 18; MPPI searches within 0.1 of the prior's trajectory, where the
-        # model was trained (reference/pipeline.md, "The standing start")
-        agent=AgentConfig(preset="tiny", batch_size=256, num_samples=256, iterations=4,
+        # the `cpu` model (enc 32 / MLP 64 / latent 32, N 256 x 4, batch 256: reference/
+        # pipeline.md, "The model the issue names first"); gamma of Table 18; MPPI searches
+        # within 0.1 of the prior's trajectory, where the model was trained ("The standing start")
+        agent=AgentConfig(preset="cpu", batch_size=256, num_samples=256, iterations=4,
                           discount=0.992, prior_mean=True, max_std=0.1),
         pretrain=PretrainConfig(steps=30000, checkpoint_every=1000, log_every=250),
         finetune=FinetuneConfig(track=oval, episodes=8, max_episode_steps=2500,
                                 updates_per_step=0.5),
-        # CPU baselines, as the TD-MPC2 agent of this preset: FOWM at TD-MPC2 tiny's widths
+        # CPU baselines, as the TD-MPC2 agent of this preset: FOWM at the `cpu` widths
         # (Table 17's 512-wide nets and batch 1024 take seconds per update on 2 cores),
-        # population 256; FOWM and IQL with gamma 0.97 like the agent (values must propagate
-        # within 30000 updates); IQL keeps Table 16's networks (cheap enough); SAC Table 15.
-        fowm=FOWMMethodConfig(mlp_dim=32, enc_dim=16, latent_dim=16, batch_size=256,
+        # population 256; FOWM and IQL with gamma 0.97 (values must propagate within 30000
+        # updates); IQL keeps Table 16's networks (cheap enough); SAC Table 15.
+        fowm=FOWMMethodConfig(mlp_dim=64, enc_dim=32, latent_dim=32, batch_size=256,
                               num_samples=256, discount=0.97, steps=30000),
         iql=IQLMethodConfig(gamma=0.97, steps=30000),
     )  # fmt: skip
@@ -661,16 +662,16 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
             num_envs=16,
             max_episode_steps=1500,
         ),
-        agent=AgentConfig(preset="tiny", batch_size=256, num_samples=256, iterations=4,
+        agent=AgentConfig(preset="cpu", batch_size=256, num_samples=256, iterations=4,
                           discount=0.992, prior_mean=True, max_std=0.1),
         pretrain=PretrainConfig(steps=45000, checkpoint_every=1500, log_every=500),
         finetune=FinetuneConfig(track=oval, episodes=12, max_episode_steps=2500,
                                 updates_per_step=0.5),
-        # CPU baselines, as the TD-MPC2 agent of this preset: FOWM at TD-MPC2 tiny's widths
+        # CPU baselines, as the TD-MPC2 agent of this preset: FOWM at the `cpu` widths
         # (Table 17's 512-wide nets and batch 1024 take seconds per update on 2 cores),
-        # population 256; FOWM and IQL with gamma 0.97 like the agent (values must propagate
-        # within 45000 updates); IQL keeps Table 16's networks (cheap enough); SAC Table 15.
-        fowm=FOWMMethodConfig(mlp_dim=32, enc_dim=16, latent_dim=16, batch_size=256,
+        # population 256; FOWM and IQL with gamma 0.97 (values must propagate within 45000
+        # updates); IQL keeps Table 16's networks (cheap enough); SAC Table 15.
+        fowm=FOWMMethodConfig(mlp_dim=64, enc_dim=32, latent_dim=32, batch_size=256,
                               num_samples=256, discount=0.97, steps=45000),
         iql=IQLMethodConfig(gamma=0.97, steps=45000),
     )  # fmt: skip
@@ -699,7 +700,7 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
             num_envs=16,
             max_episode_steps=1500,
         ),
-        agent=AgentConfig(preset="tiny", batch_size=256, num_samples=256, iterations=4,
+        agent=AgentConfig(preset="cpu", batch_size=256, num_samples=256, iterations=4,
                           discount=0.97),
         pretrain=PretrainConfig(steps=30000, checkpoint_every=1000, log_every=250),
         finetune=FinetuneConfig(track=test_tracks[0], dynamics="ode", episodes=8,

@@ -118,6 +118,15 @@ class RunDir:
         if not self.config_path.exists():
             write_json_atomic(self.config_path, cfg.experiment_dict())
 
+    def config_changes(self, cfg: RunConfig) -> list[str]:
+        """The keys where config.json differs from `cfg` ("key: old -> new"); [] when they
+        agree or there is no config.json yet."""
+        if not self.config_path.exists():
+            return []
+        old = self.read_json(self.config_path)
+        old.pop("method", None)  # (never written; a hand-made config.json may carry it)
+        return _diff(old, json.loads(json.dumps(cfg.experiment_dict())))
+
     def check(self, cfg: RunConfig) -> None:
         """Refuse, before any work and without writing, a run directory that `cfg` cannot
         resume: a file in its place, a config.json that is unreadable or differs from `cfg`
@@ -136,9 +145,7 @@ class RunDir:
                     "config.json, or use a new --run-dir"
                 )
             return
-        old = self.read_json(self.config_path)
-        old.pop("method", None)  # (never written; a hand-made config.json may carry it)
-        changes = _diff(old, json.loads(json.dumps(cfg.experiment_dict())))
+        changes = self.config_changes(cfg)
         if changes:
             raise ValueError(
                 f"{self.root} holds a run with another configuration ("
