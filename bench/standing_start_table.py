@@ -158,7 +158,7 @@ def figure(rows: list[dict], path: Path) -> None:
         ax.grid(axis="y", alpha=0.3)
     note = f"a seed that never laps (red) counts as episode {most + 1}"
     fig.suptitle(f"each dot one seed ({most} finetuning episodes at most), bar: mean over "
-                 f"seeds; {note}", fontsize=9)  # fmt: skip
+                 f"seeds;\n{note}", fontsize=9)  # two lines: a narrow figure cuts one  # fmt: skip
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
