@@ -64,6 +64,23 @@ def git_commit(cwd: str | Path | None = None) -> str:
         return "unknown"
 
 
+def code_commit() -> str:
+    """HEAD of the checkout holding this package, + '-dirty' with local edits under pia/
+    (provenance of results: cell.json, identified parameter files), 'unknown' outside git."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    head = git_commit(root)
+    if head == "unknown":
+        return head
+    try:
+        out = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--", "pia"],
+                             capture_output=True, text=True, check=True)  # fmt: skip
+    except (OSError, subprocess.CalledProcessError):
+        return head
+    return head + ("-dirty" if out.stdout.strip() else "")
+
+
 def _atomic_write(path: Path, write) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")

@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -55,3 +57,23 @@ def test_damaged_metadata_is_refused_naming_the_file(tmp_path, text):
     path.with_suffix(".json").write_text(text)
     with pytest.raises(ValueError, match=f"{path.with_suffix('.json')}: checkpoint metadata"):
         checkpoint.load_meta(path)
+
+
+def test_code_commit_names_this_checkout_or_says_unknown():
+    import re
+    import subprocess
+
+    got = checkpoint.code_commit()
+    assert re.fullmatch(r"[0-9a-f]{40}(-dirty)?|unknown", got), got
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=Path(checkpoint.__file__).parent,
+        )
+    except (OSError, subprocess.CalledProcessError):
+        assert got == "unknown"
+        return
+    assert got.removesuffix("-dirty") == head.stdout.strip()

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import cli
+from pia import checkpoint
 from pia.env.metrics import episode_metrics
 from pia.experiments.definitions import EXPERIMENTS
 from pia.experiments.plan import make_plan
@@ -77,6 +78,8 @@ def test_tables_are_the_cells_metrics(sequential):
 def test_rerun_resumes_without_redoing_cells(sequential, capsys):
     stamps = {p: p.stat().st_mtime_ns for p in sequential.glob("*/*/seed-*/cell.json")}
     assert len(stamps) == 6
+    for p in stamps:  # each records the code that made it (named when a root is refused)
+        assert json.loads(p.read_text())["code_commit"] == checkpoint.code_commit()
     assert cli.main(["experiment", "tiny", "--root", str(sequential), "--no-plots"]) == 0
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
     assert cli.main(["experiment", "tiny", "--root", str(sequential), "--status"]) == 0

@@ -357,4 +357,7 @@ def test_a_root_made_by_another_configuration_of_the_same_command_is_refused(tmp
     (run0.run_dir / "config.json").write_text(text)
     with pytest.raises(ValueError, match=rf"1 cell\(s\).*{run0.id}.*agent.preset: 'cpu' -> 'tiny'"):
         make_plan(EXPERIMENTS["tiny"], tmp_path, seeds=1)
+    (run0.run_dir / "cell.json").write_text(json.dumps({"code_commit": "abc123"}))
+    with pytest.raises(ValueError, match="made by commit abc123"):
+        make_plan(EXPERIMENTS["tiny"], tmp_path, seeds=1)
     assert (run0.run_dir / "config.json").read_text() == text

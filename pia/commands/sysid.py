@@ -75,6 +75,7 @@ def run_fit(args) -> int:
     import optax
 
     import pia
+    from pia.checkpoint import code_commit
     from pia.params import F3
     from pia.sysid import fit as F
     from pia.sysid import params_file as pf
@@ -97,7 +98,7 @@ def run_fit(args) -> int:
     files = tr_files + va_files
     prov = {
         "data": [{"file": n, "sha256": h} for n, h in files], "data_digest": pf.data_digest(files),
-        "code_commit": pf.code_commit(), "pia_version": pia.__version__,
+        "code_commit": code_commit(), "pia_version": pia.__version__,
         "jax_version": jax.__version__, "optax_version": optax.__version__,
         "base_car_digest": F3.digest(), "fit_config": dataclasses.asdict(cfg),
         "train_tracks": list(train_tracks), "val_tracks": list(val_tracks),

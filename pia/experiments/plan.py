@@ -210,7 +210,20 @@ def validate_argv(argv: tuple[str, ...], where: str) -> RunConfig:
         raise ValueError(f"{where}: {err}") from None
 
 
-def check_made_by_this_config(cells, configs: dict) -> None:
+def _recorded_commit(run_dir: Path) -> str | None:
+    """The code commit a finished cell's cell.json records (cells finished before it was
+    recorded: None)."""
+    try:
+        blob = json.loads((run_dir / "cell.json").read_text())
+    except (OSError, ValueError):
+        return None
+    commit = blob.get("code_commit") if isinstance(blob, dict) else None
+    return commit if isinstance(commit, str) else None
+
+
+def check_made_by_this_config(
+    cells: tuple[Cell, ...], configs: dict[tuple[str, ...], RunConfig]
+) -> None:
     """Refuse, before any work, a root whose cells were made by another configuration of the
     same command (another version of pia's presets, say: the cell ids hash the command, not
     what its preset resolves to), so a table never mixes results of two configurations and
@@ -221,7 +234,9 @@ def check_made_by_this_config(cells, configs: dict) -> None:
     for c in cells:
         changes = RunDir(c.run_dir).config_changes(configs[c.argv])
         if changes:
-            stale.append(f"{c.id} ({'; '.join(changes[:3])})")
+            made_by = _recorded_commit(c.run_dir)
+            by = f", made by commit {made_by}" if made_by else ""
+            stale.append(f"{c.id} ({'; '.join(changes[:3])}{by})")
     if stale:
         more = f" and {len(stale) - 3} more" if len(stale) > 3 else ""
         raise ValueError(

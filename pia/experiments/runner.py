@@ -2,7 +2,8 @@
 
 A cell's state lives in its run directory, so any process (or Ray worker) sees it:
 
-    cell.json          written when the cell finished: argv, wall time, attempts
+    cell.json          written when the cell finished: argv, wall time, attempts, host, CPU,
+                       the code's commit (`code_commit`)
     cell-running.json  while a process runs it: pid, host, start time
     cell-failed.json   after a failed attempt: the error (removed when a later attempt succeeds)
 
@@ -107,7 +108,7 @@ def execute_cell(cell: Cell, attempt: int = 1) -> dict:
     """Run one cell's `cli.py` command in this process (resuming its run directory) and
     record the outcome. Returns cell.json's content; CellFailed on any failure (recorded in
     cell-failed.json first, so a crash of the caller loses nothing)."""
-    from pia.checkpoint import cpu_model
+    from pia.checkpoint import code_commit, cpu_model
     from pia.commands import main
 
     run = cell.run_dir
@@ -134,7 +135,8 @@ def execute_cell(cell: Cell, attempt: int = 1) -> dict:
             raise CellFailed(f"cell {cell.id} failed (attempt {attempt}): {detail}")
         record = {"id": cell.id, "argv": list(cell.argv), "attempts": attempt,
                   "wall_s": time.perf_counter() - t0, "finished": time.time(),
-                  "host": socket.gethostname(), "cpu": cpu_model()}  # fmt: skip
+                  "host": socket.gethostname(), "cpu": cpu_model(),
+                  "code_commit": code_commit()}  # fmt: skip
         write_json_atomic(run / "cell.json", record)
         (run / "cell-failed.json").unlink(missing_ok=True)
         return record

@@ -19,7 +19,6 @@ import dataclasses
 import hashlib
 import json
 import math
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -34,20 +33,6 @@ def data_digest(files: list[tuple[str, str]]) -> str:
     """SHA-256 over the sorted (name, sha256) pairs of the telemetry files."""
     blob = json.dumps(sorted(files)).encode()
     return hashlib.sha256(blob).hexdigest()
-
-
-def code_commit() -> str:
-    """`git rev-parse HEAD` of the checkout holding this file (+ '-dirty' with local edits),
-    'unknown' outside a git checkout."""
-    root = Path(__file__).resolve().parents[2]
-    try:
-        git = ["git", "-C", str(root)]
-        run = dict(capture_output=True, text=True, check=True)
-        head = subprocess.run([*git, "rev-parse", "HEAD"], **run).stdout.strip()
-        dirty = subprocess.run([*git, "status", "--porcelain", "--", "pia"], **run).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return head + ("-dirty" if dirty else "")
 
 
 def _num(x: float) -> float | None:
