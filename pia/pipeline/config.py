@@ -590,7 +590,8 @@ _UNFLAGGED = (EnvConfig, ActionConfig)
 def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunConfig]:
     """The named presets, given the built-in split (12 + 3 train tracks, 3 test tracks).
 
-    `ode` is the TD-MPC2 check of the ODE environment alone (issue 8's evidence, ~25 min):
+    `ode` is the TD-MPC2 check of the ODE environment alone (issue 8's evidence; ~44 min on
+    one core with the `cpu` model, reference/tdmpc2.md):
     SAC data of the first test track (the oval) on the ODE, offline pretraining, finetuning on
     the same ODE track from rolling starts; bench/tdmpc2_racing.py evaluates it.
 
