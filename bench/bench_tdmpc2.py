@@ -166,34 +166,35 @@ def bench_plan(name: str, repeats: int) -> dict:
     return out
 
 
+def make_update(cfg: config.TDMPC2Config):
+    """(a call doing one update in place on random racing-shaped data, its matmul FLOPs)."""
+    B, H = cfg.batch_size, cfg.horizon
+    rng = np.random.default_rng(0)
+    raw = {
+        "obs": rng.normal(size=(B, H + 1, OBS_DIM)),
+        "action": rng.uniform(-1, 1, (B, H, ACT_DIM)),
+        "reward": rng.normal(size=(B, H)),
+        "terminated": np.zeros((B, H)),
+        "track_id": np.zeros(B, int),
+        "source_id": np.zeros(B, int),
+    }
+    batch = agent.check_batch(raw, cfg, OBS_DIM, ACT_DIM)
+    holder = [agent.init(jax.random.PRNGKey(0), cfg, OBS_DIM, ACT_DIM)]
+    flops = matmul_flops(lambda s, b: agent.update_jit(s, cfg, b), holder[0], batch)
+
+    def step():
+        holder[0], metrics = agent.update_jit(holder[0], cfg, batch)
+        return metrics
+
+    return step, flops
+
+
 def bench_update(name: str, batch_size: int, repeats: int) -> dict[str, float]:
     """Median ms of one update, its flop count and rate, and the dense-layer rate."""
     cfg = config.preset(name, batch_size=batch_size)
-    state = agent.init(jax.random.PRNGKey(0), cfg, OBS_DIM, ACT_DIM)
-    rng = np.random.default_rng(0)
-    H = cfg.horizon
-    batch = agent.check_batch(
-        {
-            "obs": rng.normal(size=(batch_size, H + 1, OBS_DIM)),
-            "action": rng.uniform(-1, 1, (batch_size, H, ACT_DIM)),
-            "reward": rng.normal(size=(batch_size, H)),
-            "terminated": np.zeros((batch_size, H)),
-            "track_id": np.zeros(batch_size, int),
-            "source_id": np.zeros(batch_size, int),
-        },
-        cfg,
-        OBS_DIM,
-        ACT_DIM,
-    )
-    holder = [state]
-
-    def step():
-        holder[0], m = agent.update_jit(holder[0], cfg, batch)
-        return m
-
+    step, flops = make_update(cfg)
     ms = _median_ms(step, repeats)
-    flops = matmul_flops(lambda s, b: agent.update_jit(s, cfg, b), state, batch)
-    rows = batch_size * (H + 1)
+    rows = batch_size * (cfg.horizon + 1)
     dense = matmul_rate(rows, cfg.mlp_dim) / 1e9
     b = f"batch{batch_size}"
     return {

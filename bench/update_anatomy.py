@@ -20,44 +20,16 @@ import sys
 import time
 from pathlib import Path
 
-import jax
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_tdmpc2 import _interleaved_ms  # noqa: E402
-from flops import matmul_flops, matmul_rate  # noqa: E402
+from bench_tdmpc2 import _interleaved_ms, make_update  # noqa: E402
+from flops import matmul_rate  # noqa: E402
 
-from pia.env.actions import ACT_DIM  # noqa: E402
-from pia.env.observation import OBS_DIM  # noqa: E402
-from pia.tdmpc2 import agent, config  # noqa: E402
+from pia.tdmpc2 import config  # noqa: E402
 
 VARIANTS = {"preset": {}, "num_q 2": {"num_q": 2}, "num_bins 11": {"num_bins": 11},
             "episodic false": {"episodic": False}}  # fmt: skip
 """Row label -> the TDMPC2Config fields it changes."""
-
-
-def make_update(cfg: config.TDMPC2Config):
-    """(a call doing one update in place on random racing-shaped data, its matmul FLOPs)."""
-    B, H = cfg.batch_size, cfg.horizon
-    rng = np.random.default_rng(0)
-    raw = {
-        "obs": rng.normal(size=(B, H + 1, OBS_DIM)),
-        "action": rng.uniform(-1, 1, (B, H, ACT_DIM)),
-        "reward": rng.normal(size=(B, H)),
-        "terminated": np.zeros((B, H)),
-        "track_id": np.zeros(B, int),
-        "source_id": np.zeros(B, int),
-    }
-    batch = agent.check_batch(raw, cfg, OBS_DIM, ACT_DIM)
-    holder = [agent.init(jax.random.PRNGKey(0), cfg, OBS_DIM, ACT_DIM)]
-    flops = matmul_flops(lambda s, b: agent.update_jit(s, cfg, b), holder[0], batch)
-
-    def step():
-        holder[0], metrics = agent.update_jit(holder[0], cfg, batch)
-        return metrics
-
-    return step, flops
 
 
 def anatomy(preset: str, batch: int, sizes: list[int], repeats: int) -> dict:
