@@ -6,8 +6,9 @@ into a new run directory RUN_DST (the source's generated datasets are symbolic l
 its online data is not taken), with the configuration digest that the run's checks
 compare rewritten to the new configuration's, and the pretraining lines of metrics.jsonl.
 Only fields that pretraining does not read may change: `finetune.*` and the planning-only
-agent fields `agent.prior_mean` and `agent.max_std` (also written into the checkpoint's
-agent config, which finetuning plans with). Anything else is refused, so the fork is the
+agent fields (pia.pipeline.reuse.PLANNING_ONLY: `agent.prior_mean`, `agent.max_std`,
+`agent.temperature`, ...; also written into the checkpoint's agent config, which finetuning
+plans with). Anything else is refused, so the fork is the
 run that `cli.py run` with the changed flags would make, pretraining included.
 
     python bench/fork_finetune.py runs/x1-s1 runs/n1-s1 agent.prior_mean=true agent.max_std=0.1
@@ -28,9 +29,6 @@ from pia.pipeline.config import RunConfig
 from pia.pipeline.reuse import NOT_READ_BY_PRETRAINING, read_by_pretraining, with_planning_fields
 from pia.pipeline.rundir import RunDir, config_digest, write_json_atomic
 
-FLOAT_FIELDS = ("updates_per_step", "online_fraction", "lr_scale")
-"""finetune fields given as JSON numbers that must be floats (1 -> 1.0)."""
-
 
 def parse_change(text: str) -> tuple[str, str, object]:
     """'section.field=JSON' -> (section, field, value); ValueError for a field pretraining
@@ -47,9 +45,13 @@ def parse_change(text: str) -> tuple[str, str, object]:
         value = json.loads(raw)
     except json.JSONDecodeError:
         value = raw  # a bare string such as prior
-    if isinstance(value, int) and not isinstance(value, bool):
-        value = float(value) if name in FLOAT_FIELDS else value
     return section, name, value
+
+
+def _is_float_field(field: dataclasses.Field) -> bool:
+    """A field typed float (or float | None): a JSON integer given for it must become a
+    float, or config.json would record 5 where the command line's 5.0 digests otherwise."""
+    return str(field.type).split(" |")[0] == "float"
 
 
 def fork(src: Path, dst: Path, changes: list[str]) -> RunConfig:
@@ -60,10 +62,14 @@ def fork(src: Path, dst: Path, changes: list[str]) -> RunConfig:
     blob = json.loads((src / "config.json").read_text())
     parsed = [parse_change(c) for c in changes]
     sections = {f.name: f.default_factory for f in dataclasses.fields(RunConfig)}
-    fields = {n: {f.name for f in dataclasses.fields(sections[n])} for n in ("agent", "finetune")}
+    fields = {
+        n: {f.name: f for f in dataclasses.fields(sections[n])} for n in ("agent", "finetune")
+    }
     for section, name, value in parsed:
         if name not in fields[section]:
             raise ValueError(f"{section}.{name}: no such field")
+        if isinstance(value, int) and not isinstance(value, bool):
+            value = float(value) if _is_float_field(fields[section][name]) else value
         blob[section][name] = value  # (an older config.json may lack a newer field)
     cfg = RunConfig.from_dict(blob)  # validated
     (dst / "checkpoints").mkdir(parents=True)

@@ -85,6 +85,25 @@ def summarise(infos: list[dict], length_m: float) -> dict:
     }
 
 
+PLAN_FIELDS = ("temperature", "num_elites", "num_pi_trajs", "num_samples", "iterations",
+               "min_std", "max_std", "horizon", "uncertainty_coef")  # fmt: skip
+
+
+def _plan_field(item: str) -> tuple[str, int | float]:
+    """'temperature=0.05' -> ('temperature', 0.05); a field outside PLAN_FIELDS, a missing
+    '=' or a non-number stops with the item named."""
+    key, sep, raw = item.partition("=")
+    if not sep or key not in PLAN_FIELDS:
+        raise SystemExit(f"--plan {item!r}: expected FIELD=VALUE with FIELD in {PLAN_FIELDS}")
+    try:
+        value: int | float = int(raw) if raw.lstrip("-").isdigit() else float(raw)
+    except ValueError:
+        raise SystemExit(f"--plan {item!r}: {raw!r} is not a number") from None
+    if not np.isfinite(value):
+        raise SystemExit(f"--plan {item!r}: not finite")
+    return key, value
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--run-dir", required=True)
@@ -104,7 +123,13 @@ def main() -> None:
         "--prior-mean", action="store_true", default=None,
         help="plan from the policy prior's trajectory (TDMPC2Config.prior_mean)",
     )  # fmt: skip
+    p.add_argument(
+        "--plan", nargs="*", default=[], metavar="FIELD=VALUE",
+        help="other TDMPC2Config planning fields for the MPPI rows, e.g. temperature=0.05 "
+        "num_elites=64 (ints and floats as written)",
+    )  # fmt: skip
     args = p.parse_args()
+    extra_planner = dict(_plan_field(item) for item in args.plan)
 
     run = Path(args.run_dir)
     cfg = RunConfig.from_dict(json.loads((run / "config.json").read_text()))
@@ -133,7 +158,7 @@ def main() -> None:
                 ("prior_mean", args.prior_mean),
             )
             if v is not None
-        }
+        } | extra_planner
         tag = "".join(f" {k}={v}" for k, v in planner.items())
         tag += " explore" if args.explore else ""
         policies[f"tdmpc2 {name} (MPPI{tag})"] = planner_policy(

@@ -29,11 +29,13 @@ def test_fork_finetunes_without_pretraining_again(tmp_path, capsys):
     assert [(r["horizon"], r["trained_horizon"]) for r in rows] == [(3, 3), (1, 3)]
     with pytest.raises(SystemExit, match="not a horizon"):
         zero_shot.main([str(src), "--horizons", "0"])
-    fork.fork(src, dst, ["finetune.actor=prior", "agent.max_std=0.5", "agent.prior_mean=true"])
+    # "1" for a float field: recorded as 1.0, as the command line's flag digests it
+    fork.fork(src, dst, ["finetune.actor=prior", "agent.max_std=1", "agent.prior_mean=true"])
     meta = json.loads((dst / "checkpoints" / "pretrained.json").read_text())
-    assert meta["config"]["max_std"] == 0.5 and meta["config"]["prior_mean"] is True
+    assert meta["config"]["max_std"] == 1.0 and meta["config"]["prior_mean"] is True
+    assert isinstance(json.loads((dst / "config.json").read_text())["agent"]["max_std"], float)
     flags = ["--preset", "smoke", "--run-dir", str(dst), "--finetune.actor", "prior",
-             "--agent.max_std", "0.5", "--agent.prior_mean", "true"]  # fmt: skip
+             "--agent.max_std", "1", "--agent.prior_mean", "true"]  # fmt: skip
     assert cli.main(["finetune", *flags]) == 0
     assert len(list((dst / "episodes").glob("finetune-*.json"))) == 2
     stages = {json.loads(x)["stage"] for x in (dst / "metrics.jsonl").read_text().splitlines()}

@@ -1,0 +1,32 @@
+"""bench/tdmpc2_racing.py's `--plan FIELD=VALUE`: planning fields parsed as numbers, bad
+items refused naming the item."""
+
+from __future__ import annotations
+
+import pytest
+from bench_scripts import load_bench
+
+from pia.tdmpc2.config import TDMPC2Config
+
+
+def test_plan_field_parses_ints_and_floats():
+    m = load_bench("tdmpc2_racing")
+    assert m._plan_field("temperature=0.05") == ("temperature", 0.05)
+    assert m._plan_field("num_elites=64") == ("num_elites", 64)
+    assert isinstance(m._plan_field("num_elites=64")[1], int)
+    assert m._plan_field("min_std=1e-3") == ("min_std", 1e-3)
+
+
+@pytest.mark.parametrize(
+    "item", ["temperature", "discount=0.9", "temperature=fast", "temperature=nan", "=1"]
+)
+def test_plan_field_refuses_bad_items_by_name(item):
+    m = load_bench("tdmpc2_racing")
+    with pytest.raises(SystemExit, match="--plan"):
+        m._plan_field(item)
+
+
+def test_plan_fields_are_config_fields():
+    m = load_bench("tdmpc2_racing")
+    fields = TDMPC2Config.__dataclass_fields__
+    assert all(name in fields for name in m.PLAN_FIELDS)
