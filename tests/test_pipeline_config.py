@@ -46,6 +46,14 @@ def test_learning_presets_run_the_cpu_model_and_tiny_only_the_smoke_test():
         assert (fowm.enc_dim, fowm.mlp_dim, fowm.latent_dim) == (32, 64, 32), name
 
 
+def test_standing_start_presets_pick_elites_at_temperature_5_and_the_others_as_table_18():
+    """Issue 14 (reference/pipeline.md, "A sharper elite pick"): `default` and `mini` plan
+    with MPPI temperature 5; `paper` and `ode` (the rolling-start check) keep Table 18's 0.5."""
+    table = presets(TRAIN, TEST)
+    for name, want in (("default", 5.0), ("mini", 5.0), ("paper", 0.5), ("ode", 0.5)):
+        assert table[name].agent.tdmpc2(num_tracks=2, num_sources=2).temperature == want, name
+
+
 def test_unknown_config_key_is_named():
     blob = RunConfig().to_dict()
     blob["buffer"]["episods"] = 3

@@ -636,9 +636,11 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
         ),
         # the `cpu` model (enc 32 / MLP 64 / latent 32, N 256 x 4, batch 256: reference/
         # pipeline.md, "The model the issue names first"); gamma of Table 18; MPPI searches
-        # within 0.1 of the prior's trajectory, where the model was trained ("The standing start")
+        # within 0.1 of the prior's trajectory, where the model was trained ("The standing
+        # start"), and picks among its elites at temperature 5, not Table 18's 0.5 ("A sharper
+        # elite pick": the elites' values lie within ~1, so 0.5 draws nearly uniformly)
         agent=AgentConfig(preset="cpu", batch_size=256, num_samples=256, iterations=4,
-                          discount=0.992, prior_mean=True, max_std=0.1),
+                          discount=0.992, prior_mean=True, max_std=0.1, temperature=5.0),
         pretrain=PretrainConfig(steps=30000, checkpoint_every=1000, log_every=250),
         finetune=FinetuneConfig(track=oval, episodes=8, max_episode_steps=2500,
                                 updates_per_step=0.5),
@@ -651,7 +653,7 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
         iql=IQLMethodConfig(gamma=0.97, steps=30000),
     )  # fmt: skip
     # `default`'s recipe (issue 14's: SAC + driver data, Table 18's gamma, MPPI near the
-    # prior) on twice the tracks, 1.5x the updates and 12 episodes
+    # prior, elite temperature 5) on twice the tracks, 1.5x the updates and 12 episodes
     mini = RunConfig(
         name="mini",
         buffer=BufferConfig(
@@ -664,7 +666,7 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
             max_episode_steps=1500,
         ),
         agent=AgentConfig(preset="cpu", batch_size=256, num_samples=256, iterations=4,
-                          discount=0.992, prior_mean=True, max_std=0.1),
+                          discount=0.992, prior_mean=True, max_std=0.1, temperature=5.0),
         pretrain=PretrainConfig(steps=45000, checkpoint_every=1500, log_every=500),
         finetune=FinetuneConfig(track=oval, episodes=12, max_episode_steps=2500,
                                 updates_per_step=0.5),
