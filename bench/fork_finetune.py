@@ -51,7 +51,8 @@ def parse_change(text: str) -> tuple[str, str, object]:
 def _is_float_field(field: dataclasses.Field) -> bool:
     """A field typed float (or float | None): a JSON integer given for it must become a
     float, or config.json would record 5 where the command line's 5.0 digests otherwise."""
-    return str(field.type).split(" |")[0] == "float"
+    kind = field.type if isinstance(field.type, str) else getattr(field.type, "__name__", "")
+    return kind.split(" |")[0] == "float"
 
 
 def fork(src: Path, dst: Path, changes: list[str]) -> RunConfig:

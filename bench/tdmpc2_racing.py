@@ -23,6 +23,7 @@ from pia.env.driver import ReferenceDriver, drive
 from pia.env.vector import RacingVectorEnv
 from pia.pipeline.config import RunConfig
 from pia.pipeline.finetune import task_ids
+from pia.pipeline.reuse import PLANNING_ONLY
 
 
 def planner_policy(
@@ -85,8 +86,12 @@ def summarise(infos: list[dict], length_m: float) -> dict:
     }
 
 
-PLAN_FIELDS = ("temperature", "num_elites", "num_pi_trajs", "num_samples", "iterations",
-               "min_std", "max_std", "horizon", "uncertainty_coef")  # fmt: skip
+PLAN_FIELDS = tuple(f for f in PLANNING_ONLY if f not in ("prior_mean", "uncertainty")) + (
+    "horizon",
+)
+"""The numeric fields `--plan` may set: the planning-only ones (pia.pipeline.reuse; the
+bool and the penalty form have their own flags) and the horizon, which only this
+evaluation changes (training used the checkpoint's)."""
 
 
 def _plan_field(item: str) -> tuple[str, int | float]:
