@@ -25,6 +25,7 @@ from pathlib import Path
 
 from pia import checkpoint
 from pia.pipeline.buffer import buffer_digest
+from pia.pipeline.checks import optional_kind
 from pia.pipeline.config import RunConfig
 from pia.pipeline.reuse import NOT_READ_BY_PRETRAINING, read_by_pretraining, with_planning_fields
 from pia.pipeline.rundir import RunDir, config_digest, write_json_atomic
@@ -51,8 +52,7 @@ def parse_change(text: str) -> tuple[str, str, object]:
 def _is_float_field(field: dataclasses.Field) -> bool:
     """A field typed float (or float | None): a JSON integer given for it must become a
     float, or config.json would record 5 where the command line's 5.0 digests otherwise."""
-    kind = field.type if isinstance(field.type, str) else getattr(field.type, "__name__", "")
-    return kind.split(" |")[0] == "float"
+    return optional_kind(str(field.type))[0] == "float"  # as the CLI's flags read it
 
 
 def fork(src: Path, dst: Path, changes: list[str]) -> RunConfig:

@@ -14,6 +14,7 @@ best lap, mean return, and how the episodes ended. Writes the table as JSON with
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -24,6 +25,7 @@ from pia.env.vector import RacingVectorEnv
 from pia.pipeline.config import RunConfig
 from pia.pipeline.finetune import task_ids
 from pia.pipeline.reuse import PLANNING_ONLY
+from pia.tdmpc2.config import TDMPC2Config
 
 
 def planner_policy(
@@ -95,15 +97,18 @@ evaluation changes (training used the checkpoint's)."""
 
 
 def _plan_field(item: str) -> tuple[str, int | float]:
-    """'temperature=0.05' -> ('temperature', 0.05); a field outside PLAN_FIELDS, a missing
-    '=' or a non-number stops with the item named."""
+    """'temperature=0.05' -> ('temperature', 0.05), typed as TDMPC2Config types the field (an
+    int field's value must be an integer); a field outside PLAN_FIELDS, a missing '=' or a
+    value of the wrong kind stops with the item named."""
     key, sep, raw = item.partition("=")
     if not sep or key not in PLAN_FIELDS:
         raise SystemExit(f"--plan {item!r}: expected FIELD=VALUE with FIELD in {PLAN_FIELDS}")
+    kind = {f.name: f.type for f in dataclasses.fields(TDMPC2Config)}[key]
     try:
-        value: int | float = int(raw) if raw.lstrip("-").isdigit() else float(raw)
+        value: int | float = int(raw) if kind == "int" else float(raw)
     except ValueError:
-        raise SystemExit(f"--plan {item!r}: {raw!r} is not a number") from None
+        wanted = "an integer" if kind == "int" else "a number"
+        raise SystemExit(f"--plan {item!r}: {raw!r} is not {wanted}") from None
     if not np.isfinite(value):
         raise SystemExit(f"--plan {item!r}: not finite")
     return key, value

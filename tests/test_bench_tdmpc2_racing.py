@@ -15,10 +15,12 @@ def test_plan_field_parses_ints_and_floats():
     assert m._plan_field("num_elites=64") == ("num_elites", 64)
     assert isinstance(m._plan_field("num_elites=64")[1], int)
     assert m._plan_field("min_std=1e-3") == ("min_std", 1e-3)
+    assert isinstance(m._plan_field("temperature=5")[1], float)  # as the config types it
 
 
 @pytest.mark.parametrize(
-    "item", ["temperature", "discount=0.9", "temperature=fast", "temperature=nan", "=1"]
+    "item",
+    ["temperature", "discount=0.9", "temperature=fast", "temperature=nan", "=1", "num_elites=6.5"],
 )
 def test_plan_field_refuses_bad_items_by_name(item):
     m = load_bench("tdmpc2_racing")
