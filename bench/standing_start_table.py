@@ -8,11 +8,14 @@ An evidence directory of reference/figures/standing_start/ (the episodes beside
 run_config.json) reads the same. Directories are grouped into variants by the name before
 `-s<seed>` (runs/e1-s0, runs/e1-s1 -> e1), in the order given; `--png` draws each seed's laps,
 failures and first lap per variant, so the spread between seeds is seen beside the spread
-between variants.
+between variants. `--base VARIANT` adds the ablation view: each other variant's change
+against the base run of the same seed (laps, failures, distance from rest after finetuning),
+seed by seed, since with 3 seeds a per-seed sign says more than a mean.
 
     python bench/standing_start_table.py runs/e*-s* [--md reference/figures/standing_start.md]
     python bench/standing_start_table.py reference/figures/standing_start/{mini,floor}-s? \
         --png reference/figures/standing_start/mini_rounds.png
+    python bench/standing_start_table.py runs/{readme,prop,noterm}-s? --base readme
 """
 
 from __future__ import annotations
@@ -72,6 +75,12 @@ def variant(name: str) -> str:
     return re.sub(r"-s\d+$", "", name)
 
 
+def seed_of(name: str) -> int | None:
+    """The seed a run directory's name ends in (`-s<seed>`), or None."""
+    m = re.search(r"-s(\d+)$", name)
+    return int(m.group(1)) if m else None
+
+
 def by_variant(rows: list[dict]) -> dict[str, list[dict]]:
     """Rows grouped by variant, variants and seeds in the order given."""
     groups: dict[str, list[dict]] = {}
@@ -125,6 +134,42 @@ def table(rows: list[dict]) -> str:
 
 TOTALS = ("laps", "failures", "episodes")
 
+PAIRED = (("laps", "laps"), ("failures", "failures"), ("rest_finetuned_m", "rest: finetuned m"))
+"""What the ablation view compares with the base run of the same seed."""
+
+
+def paired_table(rows: list[dict], base: str) -> str:
+    """Per variant other than `base`: for each quantity of PAIRED, 'variant - base' per seed
+    (seeds in order) and the sum over the seeds both have; a seed the base lacks is
+    refused, since an unpaired seed would compare other starts."""
+    groups = by_variant(rows)
+    if base not in groups:
+        raise SystemExit(f"--base {base}: no run directory of that variant among "
+                         f"{', '.join(groups)}")  # fmt: skip
+    base_by_seed = {seed_of(r["run"]): r for r in groups[base]}
+    head = "| variant - " + base + " (seeds) | " + " | ".join(
+        f"{label}: per seed | {label}: sum" for _, label in PAIRED) + " |"  # fmt: skip
+    lines = [head, "|" + "---|" * (2 * len(PAIRED) + 1)]
+    for name, rs in groups.items():
+        if name == base:
+            continue
+        unpaired = [r["run"] for r in rs if seed_of(r["run"]) not in base_by_seed]
+        if unpaired:
+            raise SystemExit(f"--base {base}: no base run for the seed of {', '.join(unpaired)}")
+        seeds = sorted(seed_of(r["run"]) for r in rs)
+        by_seed = {seed_of(r["run"]): r for r in rs}
+        cells = []
+        for key, _ in PAIRED:
+            deltas = [by_seed[s].get(key) - base_by_seed[s].get(key)
+                      if by_seed[s].get(key) is not None and base_by_seed[s].get(key) is not None
+                      else None for s in seeds]  # fmt: skip
+            cells.append(", ".join("-" if d is None else f"{d:+.0f}" for d in deltas))
+            known = [d for d in deltas if d is not None]
+            cells.append(f"{sum(known):+.0f}" if known else "-")
+        seed_list = ", ".join(str(s) for s in seeds)
+        lines.append(f"| {name} ({seed_list}) | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
 
 def figure(rows: list[dict], path: Path) -> None:
     """Per variant (x), each seed's laps, failures and first lap (markers, one per seed, jittered
@@ -169,6 +214,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("runs", nargs="+")
     ap.add_argument("--md", default=None, help="also write the table here")
     ap.add_argument("--png", default=None, help="also draw the seeds of each variant here")
+    ap.add_argument("--base", default=None,
+                    help="a variant: each other one's change against it, seed by seed")  # fmt: skip
     args = ap.parse_args(argv)
     missing = [r for r in args.runs if not is_run(Path(r))]
     if missing:
@@ -176,6 +223,8 @@ def main(argv: list[str] | None = None) -> None:
                          f"run_config.json): {', '.join(missing)}")  # fmt: skip
     rows = [run_row(Path(r)) for r in args.runs]
     text = table(rows)
+    if args.base:
+        text += "\n\n" + paired_table(rows, args.base)
     print(text)
     if args.md:
         Path(args.md).write_text(text + "\n")

@@ -59,3 +59,25 @@ def test_png_draws_the_seeds(tmp_path):
     m.main([str(a), str(b), "--png", str(out), "--md", str(tmp_path / "t.md")])
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| a (1) | 1 / 1 / 2 |" in (tmp_path / "t.md").read_text()
+
+
+def test_base_view_gives_each_seed_its_own_change(tmp_path):
+    m = load_bench("standing_start_table")
+    runs = {
+        "base-s0": [(1, False, 3000.0)], "base-s1": [(0, True, 5.0)],
+        "abl-s0": [(0, True, 9.0)], "abl-s1": [(2, False, 6000.0)],
+    }  # fmt: skip
+    rows = [m.run_row(_write(tmp_path / n, eps, True)) for n, eps in runs.items()]
+    text = m.paired_table(rows, "base")
+    # seed 0 loses its lap and fails, seed 1 gains two laps and stops failing: the sums cancel
+    assert "| abl (0, 1) | -1, +2 | +1 | +1, -1 | +0 | -, - | - |" in text
+    assert "\n| base (" not in text  # the base is not compared with itself
+
+
+def test_base_view_refuses_an_unpaired_seed_and_an_unknown_base(tmp_path):
+    m = load_bench("standing_start_table")
+    rows = [m.run_row(_write(tmp_path / n, [(0, True, 5.0)], True)) for n in ("b-s0", "v-s1")]
+    with pytest.raises(SystemExit, match="v-s1"):
+        m.paired_table(rows, "b")
+    with pytest.raises(SystemExit, match="--base nope"):
+        m.paired_table(rows, "nope")
