@@ -171,7 +171,7 @@ def paired_table(rows: list[dict], base: str) -> str:
     return "\n".join(lines)
 
 
-def figure(rows: list[dict], path: Path) -> None:
+def figure(rows: list[dict], path: Path, labels: dict[str, str] | None = None) -> None:
     """Per variant (x), each seed's laps, failures and first lap (markers, one per seed, jittered
     apart), the variant's mean as a bar; a seed without a lap is drawn above the last episode."""
     import matplotlib
@@ -199,7 +199,8 @@ def figure(rows: list[dict], path: Path) -> None:
             ax.text(len(names) - 0.5, most + 1, "never", color="C3", ha="right", va="bottom",
                     fontsize=8)  # fmt: skip
         ax.set_title(title, fontsize=10)
-        ax.set_xticks(range(len(names)), names, rotation=30, ha="right", fontsize=8)
+        ticks = [(labels or {}).get(n, n) for n in names]
+        ax.set_xticks(range(len(names)), ticks, rotation=30, ha="right", fontsize=8)
         ax.grid(axis="y", alpha=0.3)
     note = f"a seed that never laps (red) counts as episode {most + 1}"
     fig.suptitle(f"each dot one seed ({most} finetuning episodes at most), bar: mean over "
@@ -209,11 +210,24 @@ def figure(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def parse_labels(items: list[str]) -> dict[str, str]:
+    """--label VARIANT=TEXT items -> {variant: text}; SystemExit naming a malformed one."""
+    out = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name or not text:
+            raise SystemExit(f"--label {item!r}: expected VARIANT=TEXT")
+        out[name] = text
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("runs", nargs="+")
     ap.add_argument("--md", default=None, help="also write the table here")
     ap.add_argument("--png", default=None, help="also draw the seeds of each variant here")
+    ap.add_argument("--label", action="append", default=[], metavar="VARIANT=TEXT",
+                    help="the figure's name for a variant (repeatable)")  # fmt: skip
     ap.add_argument("--base", default=None,
                     help="a variant: each other one's change against it, seed by seed")  # fmt: skip
     args = ap.parse_args(argv)
@@ -229,7 +243,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.md:
         Path(args.md).write_text(text + "\n")
     if args.png:
-        figure(rows, Path(args.png))
+        figure(rows, Path(args.png), parse_labels(args.label))
 
 
 if __name__ == "__main__":

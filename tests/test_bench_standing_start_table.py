@@ -81,3 +81,10 @@ def test_base_view_refuses_an_unpaired_seed_and_an_unknown_base(tmp_path):
         m.paired_table(rows, "b")
     with pytest.raises(SystemExit, match="--base nope"):
         m.paired_table(rows, "nope")
+
+
+def test_labels_name_variants_and_refuse_a_malformed_item(tmp_path):
+    m = load_bench("standing_start_table")
+    assert m.parse_labels(["t5=the recipe", "p=a=b"]) == {"t5": "the recipe", "p": "a=b"}
+    with pytest.raises(SystemExit, match="--label 'nolabel'"):
+        m.parse_labels(["nolabel"])
