@@ -53,3 +53,37 @@ def test_fork_finetunes_without_pretraining_again(tmp_path, capsys):
 def test_fork_refuses_changes_pretraining_reads(tmp_path, change):
     with pytest.raises(ValueError, match="pretraining reads|expected section.field"):
         _fork_module().parse_change(change)
+
+
+def test_fork_at_pretraining_is_the_run_its_flags_make(tmp_path):
+    """--pretrain-again takes only the datasets: pretraining the fork with a changed agent
+    field gives the arrays a fresh run with that flag gives, and no dataset is generated."""
+    import numpy as np
+
+    fork = _fork_module()
+    src, dst, fresh = tmp_path / "src", tmp_path / "dst", tmp_path / "fresh"
+    assert cli.main(["build-buffer", "--preset", "smoke", "--run-dir", str(src)]) == 0
+    with pytest.raises(FileNotFoundError, match="no pretrained checkpoint"):
+        fork.fork(src, tmp_path / "early", ["agent.max_std=1"])  # at finetuning: needs one
+    fork.fork(src, dst, ["agent.discount=0.9", "pretrain.steps=30"], pretrain_again=True)
+    assert not (dst / "checkpoints" / "pretrained.json").exists()
+    links = sorted(p.name for p in (dst / "datasets").iterdir())
+    assert links and all((dst / "datasets" / n).is_symlink() for n in links)
+    flags = ["--preset", "smoke", "--agent.discount", "0.9", "--pretrain.steps", "30"]
+    assert cli.main(["pretrain", *flags, "--run-dir", str(dst)]) == 0
+    assert sorted(p.name for p in (dst / "datasets").iterdir()) == links  # none generated
+    assert cli.main(["build-buffer", *flags, "--run-dir", str(fresh)]) == 0
+    assert cli.main(["pretrain", *flags, "--run-dir", str(fresh)]) == 0
+    prints = [[d["fingerprint"] for d in json.loads((r / "buffer.json").read_text())["datasets"]]
+              for r in (src, fresh)]  # fmt: skip
+    assert prints[0] == prints[1]
+    a, b = (np.load(r / "checkpoints" / "pretrained.npz", allow_pickle=False) for r in (dst, fresh))
+    assert sorted(a.files) == sorted(b.files)
+    assert all(np.array_equal(a[k], b[k]) for k in a.files)
+    assert cli.main(["pretrain", "--preset", "smoke", "--run-dir", str(dst)]) != 0  # old flags
+
+
+@pytest.mark.parametrize("change", ["buffer.episodes=3", "env.car_width_m=2", "seed=1"])
+def test_fork_at_pretraining_refuses_what_the_datasets_depend_on(change):
+    with pytest.raises(ValueError, match="datasets depend on|expected section.field"):
+        _fork_module().parse_change(change, pretrain_again=True)
