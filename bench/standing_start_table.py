@@ -15,7 +15,7 @@ seed by seed, since with 3 seeds a per-seed sign says more than a mean.
     python bench/standing_start_table.py runs/e*-s* [--md reference/figures/standing_start.md]
     python bench/standing_start_table.py reference/figures/standing_start/{mini,floor}-s? \
         --png reference/figures/standing_start/mini_rounds.png
-    python bench/standing_start_table.py runs/{readme,prop,noterm}-s? --base readme
+    python bench/standing_start_table.py runs/{t5,prop,noterm}-s? --base t5
 """
 
 from __future__ import annotations
@@ -146,6 +146,10 @@ def paired_table(rows: list[dict], base: str) -> str:
     if base not in groups:
         raise SystemExit(f"--base {base}: no run directory of that variant among "
                          f"{', '.join(groups)}")  # fmt: skip
+    unnamed = [r["run"] for r in rows if seed_of(r["run"]) is None]
+    if unnamed:
+        raise SystemExit(f"--base {base}: the seed of {', '.join(unnamed)} is not in its name "
+                         "(it must end in -s<seed>)")  # fmt: skip
     base_by_seed = {seed_of(r["run"]): r for r in groups[base]}
     head = "| variant - " + base + " (seeds) | " + " | ".join(
         f"{label}: per seed | {label}: sum" for _, label in PAIRED) + " |"  # fmt: skip
@@ -231,6 +235,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--base", default=None,
                     help="a variant: each other one's change against it, seed by seed")  # fmt: skip
     args = ap.parse_args(argv)
+    labels = parse_labels(args.label)  # a malformed flag stops before any work
     missing = [r for r in args.runs if not is_run(Path(r))]
     if missing:
         raise SystemExit(f"not a run or evidence directory (no config.json or "
@@ -243,7 +248,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.md:
         Path(args.md).write_text(text + "\n")
     if args.png:
-        figure(rows, Path(args.png), parse_labels(args.label))
+        figure(rows, Path(args.png), labels)
 
 
 if __name__ == "__main__":

@@ -81,6 +81,9 @@ def test_base_view_refuses_an_unpaired_seed_and_an_unknown_base(tmp_path):
         m.paired_table(rows, "b")
     with pytest.raises(SystemExit, match="--base nope"):
         m.paired_table(rows, "nope")
+    rows.append(m.run_row(_write(tmp_path / "b-final", [(0, True, 5.0)], True)))
+    with pytest.raises(SystemExit, match="b-final is not in its name"):
+        m.paired_table(rows, "b")
 
 
 def test_labels_name_variants_and_refuse_a_malformed_item(tmp_path):
