@@ -22,6 +22,7 @@ import numpy as np
 
 from pia.env.driver import ReferenceDriver, drive
 from pia.env.vector import RacingVectorEnv
+from pia.pipeline.checks import optional_kind
 from pia.pipeline.config import RunConfig
 from pia.pipeline.finetune import task_ids
 from pia.pipeline.reuse import PLANNING_ONLY
@@ -103,7 +104,8 @@ def _plan_field(item: str) -> tuple[str, int | float]:
     key, sep, raw = item.partition("=")
     if not sep or key not in PLAN_FIELDS:
         raise SystemExit(f"--plan {item!r}: expected FIELD=VALUE with FIELD in {PLAN_FIELDS}")
-    kind = {f.name: f.type for f in dataclasses.fields(TDMPC2Config)}[key]
+    types = {f.name: str(f.type) for f in dataclasses.fields(TDMPC2Config)}
+    kind = optional_kind(types[key])[0]  # as the CLI's flags read an annotation
     try:
         value: int | float = int(raw) if kind == "int" else float(raw)
     except ValueError:
