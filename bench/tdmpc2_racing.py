@@ -120,6 +120,11 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--run-dir", required=True)
     p.add_argument("--checkpoints", nargs="*", default=["pretrained", "finetune-latest"])
+    p.add_argument(
+        "--snapshots", action="store_true",
+        help="drive every pretrain-step-NNNNNN checkpoint of the run (`--keep-every`), in "
+        "step order, before --checkpoints",
+    )  # fmt: skip
     p.add_argument("--cars", type=int, default=8)
     p.add_argument("--start", default="line", help="line | random")
     p.add_argument("--max-steps", type=int, default=1500)
@@ -156,7 +161,14 @@ def main() -> None:
     )
     core = env.core
     policies = {"random policy": random_policy(args.seed), "reference driver": None}
-    for name in args.checkpoints:
+    names = list(args.checkpoints)
+    if args.snapshots:
+        kept = sorted(p.stem for p in (run / "checkpoints").glob("pretrain-step-*.json"))
+        if not kept:
+            raise SystemExit(f"--snapshots: {run}/checkpoints holds no pretrain-step-* "
+                             "(pretrain with --keep-every N)")  # fmt: skip
+        names = kept + [n for n in names if n not in kept]
+    for name in names:
         path = run / "checkpoints" / name
         if not path.with_suffix(".json").exists():
             print(f"skipping {name}: {path}.json not found")

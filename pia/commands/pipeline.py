@@ -114,14 +114,15 @@ def cmd_build_buffer(args) -> int:
 
 def cmd_pretrain(args) -> int:
     from pia.pipeline.buffer import verify_buffer
-    from pia.pipeline.methods import check_reuse, needs_buffer, pretrain_stage
+    from pia.pipeline.methods import check_keep, check_reuse, needs_buffer, pretrain_stage
 
     run, cfg = resolve(args)
     check_reuse(cfg.method, args.reuse_pretrained)
+    check_keep(cfg.method, args.reuse_pretrained, args.keep_every)
     if needs_buffer(cfg.method):
         verify_buffer(run)
     run.prepare(cfg)
-    _print(pretrain_stage(run, cfg, args.reuse_pretrained))
+    _print(pretrain_stage(run, cfg, args.reuse_pretrained, args.keep_every))
     return 0
 
 
@@ -146,6 +147,7 @@ def cmd_run(args) -> int:
     from pia.pipeline.buffer import build_buffer
     from pia.pipeline.methods import (
         LABELS,
+        check_keep,
         check_reuse,
         finetune_stage,
         needs_buffer,
@@ -156,6 +158,7 @@ def cmd_run(args) -> int:
     jobs = dataset_jobs(args.jobs)
     run, cfg = resolve(args)
     check_reuse(cfg.method, args.reuse_pretrained)
+    check_keep(cfg.method, args.reuse_pretrained, args.keep_every)
     run.prepare(cfg)
     print(f"{LABELS[cfg.method]} run '{cfg.name}' in {run.root} (rerun the same command to "
           "resume)")  # fmt: skip
@@ -163,7 +166,7 @@ def cmd_run(args) -> int:
         print(warning, file=sys.stderr)
     if needs_buffer(cfg.method):  # SAC scratch uses no offline data
         build_buffer(run, cfg, jobs=jobs)
-    pretrain_stage(run, cfg, args.reuse_pretrained)
+    pretrain_stage(run, cfg, args.reuse_pretrained, args.keep_every)
     finetune_stage(run, cfg)
     result = report(run)
     print((run.report / "appendix_e.md").read_text())
@@ -233,6 +236,11 @@ def register(subparsers) -> None:
                 "--reuse-pretrained", default=None, metavar="RUN_DIR",
                 help="take RUN_DIR's finished stage B instead of pretraining when its "
                 "pretraining inputs equal this run's (a cache; otherwise pretrain, with a note)",
+            )  # fmt: skip
+            p.add_argument(
+                "--keep-every", type=int, default=0, metavar="N",
+                help="also keep the planner's state every N pretraining updates as "
+                "checkpoints/pretrain-step-NNNNNN (default 0: none; the result is the same)",
             )  # fmt: skip
         if name in ("build-buffer", "run"):
             p.add_argument(

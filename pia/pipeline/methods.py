@@ -122,12 +122,36 @@ def check_reuse(method: str, reuse: str | None) -> None:
         )
 
 
-def pretrain_stage(run: RunDir, cfg: RunConfig, reuse: str | None = None) -> dict:
+def check_keep(method: str, reuse: str | None, keep_every: int) -> None:
+    """--keep-every keeps snapshots of this run's own pretraining on B_offline: a
+    ValueError naming the flag for the methods without one, or beside --reuse-pretrained
+    (an adopted stage B has no snapshots to keep)."""
+    from pia.pipeline.method_config import ADOPTS_PRETRAINED
+    from pia.pipeline.pretrain import check_keep_every
+
+    check_keep_every(keep_every)
+    if keep_every and method not in ADOPTS_PRETRAINED:
+        raise ValueError(
+            f"--keep-every: --method {method} has no pretraining on B_offline to keep "
+            f"snapshots of (only {', '.join(ADOPTS_PRETRAINED)} do)"
+        )
+    if keep_every and reuse:
+        raise ValueError(
+            "--keep-every with --reuse-pretrained: an adopted stage B has no snapshots; "
+            "drop one of them"
+        )
+
+
+def pretrain_stage(
+    run: RunDir, cfg: RunConfig, reuse: str | None = None, keep_every: int = 0
+) -> dict:
     """Stage B of `cfg.method` (resumable); SAC scratch has none and says so. `reuse`: a
     run directory whose finished stage B, if its inputs equal this run's, is taken instead
-    (pia.pipeline.reuse)."""
+    (pia.pipeline.reuse). `keep_every`: snapshots of the planner's pretraining
+    (pia.pipeline.pretrain.pretrain)."""
     run = run.for_method(cfg.method)
     check_reuse(cfg.method, reuse)
+    check_keep(cfg.method, reuse, keep_every)
     if cfg.method == "sac":
         return {"skipped": "SAC scratch has no offline phase (Table 7: trained from scratch)"}
     if cfg.method == "tdmpc2-scratch":
@@ -145,7 +169,7 @@ def pretrain_stage(run: RunDir, cfg: RunConfig, reuse: str | None = None) -> dic
 
         if adopt_pretrained(run, cfg, Path(reuse)):
             return {"reused_from": str(Path(reuse).resolve()), "steps": agent_adapter(cfg).steps}
-    return pretrain(run, cfg)
+    return pretrain(run, cfg, keep_every)
 
 
 def finetune_stage(run: RunDir, cfg: RunConfig) -> dict:

@@ -6,7 +6,9 @@ for the FOWM baseline; both train on sequence batches of the datasets the method
 Every `checkpoint_every` updates the agent state (params, optimiser states, RNG key,
 running scale, step) and the sampler's RNG state are written to
 RUN/checkpoints/pretrain-latest; a rerun continues from there with the same batches it
-would have drawn (bit-identical on the same machine).
+would have drawn (bit-identical on the same machine). With `keep_every` (`--keep-every`)
+the state is also kept every that many updates as RUN/checkpoints/pretrain-step-NNNNNN, to
+study how the planner changes over pretraining; the result does not depend on it.
 """
 
 from __future__ import annotations
@@ -191,11 +193,20 @@ class Pretraining:
         return {k.split("/")[-1]: info[k] for k in ("train/wm_loss", "train/pi_q_mean",
                 "fowm/wm_loss") if k in info}  # fmt: skip
 
-    def save(self, state, rng: np.random.Generator, final: bool = False) -> None:
-        """pretrain-latest (the resume point), or `final`: pretrained, the stage's output."""
+    def snapshot(self, step: int) -> Path:
+        """Where `--keep-every` keeps the state after `step` updates."""
+        return self.run.checkpoints / f"pretrain-step-{step:06d}"
+
+    def save(
+        self, state, rng: np.random.Generator, final: bool = False, kept: int | None = None
+    ) -> None:
+        """pretrain-latest (the resume point); `final`: pretrained, the stage's output;
+        `kept`: the snapshot of that step (`snapshot`), a checkpoint like the others."""
         agent, tcfg = self.planner.module, self.planner.config
-        extra = {"sampler_rng": rng_state(rng), **({"stage": "pretrained"} if final else {})}
-        agent.save(self.final if final else self.latest, state, tcfg, {**extra, **self.record})
+        stage = {"stage": "pretrained"} if final else {}
+        stage = {"stage": "pretrain-snapshot"} if kept is not None else stage
+        path = self.final if final else self.latest if kept is None else self.snapshot(kept)
+        agent.save(path, state, tcfg, {"sampler_rng": rng_state(rng), **stage, **self.record})
 
 
 def open_pretraining(
@@ -223,14 +234,25 @@ def open_pretraining(
     return stage, state, rng
 
 
-def pretrain(run: RunDir, cfg: RunConfig) -> dict:
+def check_keep_every(keep_every: int) -> None:
+    """`--keep-every`: 0 (keep no snapshot) or a positive number of updates."""
+    if isinstance(keep_every, bool) or not isinstance(keep_every, int) or keep_every < 0:
+        raise ValueError(f"--keep-every {keep_every!r}: give 0 (none) or a positive integer")
+
+
+def pretrain(run: RunDir, cfg: RunConfig, keep_every: int = 0) -> dict:
     """Run N_pre updates on batches from B_offline (Algorithm 1 lines 8-11) with the
-    method's agent (pia.pipeline.methods.agent_adapter), on the datasets of its sources."""
+    method's agent (pia.pipeline.methods.agent_adapter), on the datasets of its sources;
+    `keep_every` > 0 also keeps the state every that many updates (module docstring)."""
+    check_keep_every(keep_every)
     opened = open_pretraining(run, cfg)
     if opened is None:
         from pia.pipeline.methods import agent_adapter
 
-        return {"resumed": "done", "steps": agent_adapter(cfg).steps}
+        done = {"resumed": "done", "steps": agent_adapter(cfg).steps}
+        if keep_every:
+            done["note"] = "--keep-every: stage B was already done here, so nothing was kept"
+        return done
     stage, state, rng = opened
     stage.begin(state)
     agent, tcfg = stage.planner.module, stage.planner.config
@@ -242,6 +264,8 @@ def pretrain(run: RunDir, cfg: RunConfig) -> dict:
             state, info = agent.update(state, tcfg, batch)
             if step % p.log_every == 0 or step == n_pre:
                 bar.update(step - bar.count, **stage.log(step, state, info))
+            if keep_every and step % keep_every == 0:
+                stage.save(state, rng, kept=step)
             if step % p.checkpoint_every == 0 or step == n_pre:
                 stage.save(state, rng)
     stage.save(state, rng, final=True)
