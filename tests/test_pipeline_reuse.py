@@ -52,7 +52,13 @@ def test_reused_checkpoint_equals_own_pretraining_and_finetunes(
     data, pretrained_source, tmp_path, capsys
 ):
     a, b, c = pretrained_source, tmp_path / "b", tmp_path / "c"
-    assert _pretrain(_flags(data, c, "oval")) == 0  # its own stage B
+    # its own stage B, keeping snapshots (`--keep-every`), which change nothing: c's
+    # pretrained arrays equal a's (no snapshots) below, as the reused ones do
+    assert _pretrain(_flags(data, c, "oval"), "--keep-every", "20") == 0
+    snapshots = sorted(p.stem for p in (c / "checkpoints").glob("pretrain-step-*.json"))
+    assert snapshots == ["pretrain-step-000020", "pretrain-step-000040"]
+    assert not list((a / "checkpoints").glob("pretrain-step-*"))
+    np.testing.assert_equal(_arrays(c), _arrays(a))
     capsys.readouterr()
     assert cli.main(["run", *_flags(data, b, "oval"), "--reuse-pretrained", str(a)]) == 0
     assert "taken from" in capsys.readouterr().out

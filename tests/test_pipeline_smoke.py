@@ -4,10 +4,16 @@ after an interruption in pretraining and in finetuning."""
 import json
 import math
 
+import numpy as np
 import pytest
 
 import cli
 from pia.pipeline import finetune as finetune_mod
+
+
+def _arrays(path) -> dict[str, np.ndarray]:
+    with np.load(path.with_suffix(".npz"), allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
 
 
 def _lines(run_dir, stage):
@@ -37,14 +43,29 @@ def test_smoke_pipeline_end_to_end_and_resume(tmp_path, interrupt):
     # Interrupt pretraining after its first checkpoint (step 20 of 40) ...
     restore = interrupt(agent, "update", 25)
     with pytest.raises(KeyboardInterrupt):
-        cli.main(["pretrain", *args])
+        cli.main(["pretrain", *args, "--keep-every", "10"])
     restore()
+    ckpts = run_dir / "checkpoints"
+    kept = sorted(p.stem for p in ckpts.glob("pretrain-step-*.json"))
+    assert kept == ["pretrain-step-000010", "pretrain-step-000020"]
+    # the snapshot of the step the resume point was written at is that state
+    latest = _arrays(ckpts / "pretrain-latest")
+    np.testing.assert_equal(_arrays(ckpts / "pretrain-step-000020"), latest)
 
     # ... and finetuning during its second episode.
-    assert cli.main(["pretrain", *args]) == 0
+    assert cli.main(["pretrain", *args, "--keep-every", "10"]) == 0
     steps = [m["step"] for m in _lines(run_dir, "pretrain")]
     # step 0: the probes of the initial agent; resumed at 20: nothing redone, nothing skipped
     assert steps == [0, 10, 20, 30, 40], steps
+    # snapshots (`--keep-every`) go on after the resume; the last is the stage's output
+    kept = sorted(p.stem for p in ckpts.glob("pretrain-step-*.json"))
+    assert kept == [f"pretrain-step-{s:06d}" for s in (10, 20, 30, 40)]
+    final = _arrays(ckpts / "pretrained")
+    np.testing.assert_equal(_arrays(ckpts / "pretrain-step-000040"), final)
+    meta = json.loads((ckpts / "pretrain-step-000030.json").read_text())
+    assert meta["stage"] == "pretrain-snapshot"
+    assert {"config_sha256", "buffer_sha256", "track_vocab"} <= set(meta)
+    assert int(agent.load(ckpts / "pretrain-step-000030")[0].step) == 30
     restore = interrupt(finetune_mod, "run_episode", 2)  # during its second episode
     with pytest.raises(KeyboardInterrupt):
         cli.main(["finetune", *args])
