@@ -67,6 +67,7 @@ def main() -> None:
         ax.set_xlabel("pretraining updates")
         ax.set_ylabel("mean distance from rest (m)")
         ax.set_yscale("symlog", linthresh=10)
+        ax.set_ylim(bottom=0)  # distances: no negative decades
         ax.set_title("Start from rest of the planner at each kept pretraining step", fontsize=10)
         ax.legend(fontsize=8)
         fig.tight_layout()

@@ -2,8 +2,8 @@
 
 One `RunConfig` describes a whole experiment: which datasets build the offline buffer (A),
 how long to pretrain (B), and where to finetune (C). Presets are named instances, not code
-paths: `smoke` (CI, minutes), `default` (the README's first command, ~25 min), `mini` (a
-small but meaningful experiment, ~46 min on a 2-core CPU), `paper` (the paper's sizes, for a
+paths: `smoke` (CI, minutes), `default` (the README's first command, ~31 min on 2 cores), `mini`
+(a small but meaningful experiment, ~80-90 core-minutes), `paper` (the paper's sizes, for a
 GPU) and `ode` (the TD-MPC2 check on the ODE alone). `method` picks the row of Table 7 to
 run; the baselines' sections (`fowm`, `iql`, `sac`) live in pia.pipeline.method_config.
 """
