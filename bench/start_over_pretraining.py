@@ -6,9 +6,14 @@ N`, each driven from rest on the same seeded starts) and prints, per kept step, 
 median distance and the cars that drove a full lap; `--png` draws the mean distance against
 the pretraining step, one line per table, with the random policy's distance for scale. The
 question it answers (issue 14): is a zero-shot start from rest a stable property of the
-pretrained agent, or one that comes and goes between nearby checkpoints?
+pretrained agent, or one that comes and goes between nearby checkpoints? `--against` takes
+the same snapshots driven in other dynamics (`tdmpc2_racing.py --dynamics ode`), one table
+per table, and counts how often a snapshot that drives (`--drive-m`) in one drives in the
+other, with Fisher's exact test: could the cheap simulator pick the checkpoint?
 
     python bench/start_over_pretraining.py runs/snap-s0/rest_snapshots.json --png curve.png
+    python bench/start_over_pretraining.py runs/snap-s?/rest_snapshots.json \
+        --against runs/snap-s?/rest_snapshots_ode.json
 """
 
 from __future__ import annotations
@@ -33,24 +38,59 @@ def curve(table: dict) -> list[tuple[int, dict]]:
     return sorted(rows, key=lambda r: r[0])
 
 
+def agreement(pairs: list[tuple[dict, dict]], drive_m: float) -> dict[str, int]:
+    """Counts of snapshots (matched by step) that drive (mean >= drive_m) in both tables of
+    a pair, in the first only, in the second only, in neither; a step missing from either
+    table is a SystemExit naming it."""
+    counts = {"both": 0, "first only": 0, "second only": 0, "neither": 0}
+    for first, second in pairs:
+        a, b = dict(curve(first)), dict(curve(second))
+        if set(a) != set(b):
+            raise SystemExit(f"--against: the tables keep other steps ({sorted(set(a) ^ set(b))})")
+        for step in sorted(a):
+            x, y = a[step]["distance_mean_m"] >= drive_m, b[step]["distance_mean_m"] >= drive_m
+            key = "both" if x and y else "first only" if x else "second only" if y else "neither"
+            counts[key] += 1
+    return counts
+
+
+def read_table(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise SystemExit(f"{path}: not a readable tdmpc2_racing.py table ({err})") from None
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("tables", nargs="+", type=Path, help="tdmpc2_racing.py --snapshots JSON")
     p.add_argument("--png", type=Path, default=None, help="draw the curves here")
+    p.add_argument("--against", type=Path, nargs="*", default=[],
+                   help="the same snapshots in other dynamics, one table per table")  # fmt: skip
+    p.add_argument("--drive-m", type=float, default=750.0, help="'drives from rest' threshold")
     args = p.parse_args()
+    if args.against and len(args.against) != len(args.tables):
+        raise SystemExit(f"--against: {len(args.against)} tables for {len(args.tables)}")
     curves = {}
-    for path in args.tables:
-        try:
-            table = json.loads(path.read_text())
-        except (OSError, ValueError) as err:
-            raise SystemExit(f"{path}: not a readable tdmpc2_racing.py table ({err})") from None
-        curves[str(path)] = (curve(table), table["rows"].get("random policy"))
+    for path in [*args.tables, *args.against]:
+        table = read_table(path)
+        curves[str(path)] = (curve(table), table["rows"].get("random policy"), table["dynamics"])
         print(f"{path} (start {table['args']['start']}, {table['args']['cars']} cars, "
               f"cap {table['args']['max_steps']} steps)")  # fmt: skip
         print(f"{'step':>7s} {'mean m':>8s} {'median m':>9s} {'laps':>5s}")
         for step, row in curves[str(path)][0]:
             print(f"{step:7d} {row['distance_mean_m']:8.0f} {row['distance_median_m']:9.0f} "
                   f"{row['full_laps_driven']:5d}")  # fmt: skip
+    if args.against:
+        tables = zip(args.tables, args.against, strict=True)
+        pairs = [(read_table(a), read_table(b)) for a, b in tables]
+        counts = agreement(pairs, args.drive_m)
+        print(f"snapshots driving >= {args.drive_m:.0f} m, tables vs --against: {counts}")
+        from start_persistence import fisher_two_sided
+
+        p_value = fisher_two_sided(counts["both"], counts["first only"],
+                                   counts["second only"], counts["neither"])  # fmt: skip
+        print(f"Fisher exact (drives in one vs in the other): p = {p_value:.2g}")
     if args.png:
         import matplotlib
 
@@ -58,10 +98,14 @@ def main() -> None:
         import matplotlib.pyplot as plt
 
         fig, ax = plt.subplots(figsize=(7, 3.6))
-        for label, (rows, random_row) in curves.items():
+        colours: dict[str, str] = {}
+        for label, (rows, random_row, dynamics) in curves.items():
             steps = [s for s, _ in rows]
-            line = ax.plot(steps, [r["distance_mean_m"] for _, r in rows], "o-", ms=3,
-                           label=Path(label).parent.name or label)[0]  # fmt: skip
+            name = Path(label).parent.name or label
+            colour = colours.setdefault(name, f"C{len(colours)}")  # one colour per run
+            style = "o-" if dynamics == "target" else "s--"
+            line = ax.plot(steps, [r["distance_mean_m"] for _, r in rows], style, ms=3,
+                           color=colour, label=f"{name} ({dynamics})")[0]  # fmt: skip
             if random_row:
                 ax.axhline(random_row["distance_mean_m"], color=line.get_color(), ls=":", lw=1)
         ax.set_xlabel("pretraining updates")

@@ -116,6 +116,17 @@ def _plan_field(item: str) -> tuple[str, int | float]:
     return key, value
 
 
+def with_dynamics(cfg: RunConfig, name: str) -> RunConfig:
+    """`cfg` driving its finetuning task in dynamics `name` (`--dynamics`); the task vector's
+    source follows (pia.pipeline.finetune.source_name). SystemExit naming the flag for an
+    unknown name."""
+    from pia.dynamics.registry import dynamics_names
+
+    if name not in dynamics_names():
+        raise SystemExit(f"--dynamics {name!r}: not one of {', '.join(dynamics_names())}")
+    return dataclasses.replace(cfg, finetune=dataclasses.replace(cfg.finetune, dynamics=name))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--run-dir", required=True)
@@ -124,6 +135,11 @@ def main() -> None:
         "--snapshots", action="store_true",
         help="drive every pretrain-step-NNNNNN checkpoint of the run (`--keep-every`), in "
         "step order, before --checkpoints",
+    )  # fmt: skip
+    p.add_argument(
+        "--dynamics", default=None,
+        help="drive in these dynamics instead of the run's finetuning ones (e.g. ode: the "
+        "cheap simulator of the offline data; the agent is told that source)",
     )  # fmt: skip
     p.add_argument("--cars", type=int, default=8)
     p.add_argument("--start", default="line", help="line | random")
@@ -150,6 +166,8 @@ def main() -> None:
 
     run = Path(args.run_dir)
     cfg = RunConfig.from_dict(json.loads((run / "config.json").read_text()))
+    if args.dynamics is not None:
+        cfg = with_dynamics(cfg, args.dynamics)
     f = cfg.finetune
     env = RacingVectorEnv(
         num_envs=args.cars,

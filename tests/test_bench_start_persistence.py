@@ -55,3 +55,20 @@ def test_snapshot_curve_orders_steps_and_refuses_tables_without_snapshots():
     assert [(s, r["distance_mean_m"]) for s, r in m.curve(table)] == [(2000, 900.0), (10000, 30.0)]
     with pytest.raises(SystemExit, match="--snapshots"):
         m.curve({"rows": {"tdmpc2 pretrained (MPPI)": _row(1.0)}})
+
+
+def test_snapshot_agreement_pairs_steps_across_dynamics_and_refuses_other_steps():
+    m = load_bench("start_over_pretraining")
+
+    def table(*distances):
+        rows = {f"tdmpc2 pretrain-step-{1000 * (i + 1):06d} (MPPI)": _row(d)
+                for i, d in enumerate(distances)}  # fmt: skip
+        return {"rows": rows}
+
+    target = table(20.0, 900.0, 1500.0, 10.0)
+    ode = table(800.0, 1200.0, 30.0, 5.0)
+    assert m.agreement([(target, ode)], 750.0) == {
+        "both": 1, "first only": 1, "second only": 1, "neither": 1}  # fmt: skip
+    assert m.agreement([(target, ode), (ode, ode)], 750.0)["both"] == 3
+    with pytest.raises(SystemExit, match="other steps"):
+        m.agreement([(target, table(1.0, 2.0))], 750.0)

@@ -1,5 +1,5 @@
-"""bench/tdmpc2_racing.py's `--plan FIELD=VALUE`: planning fields parsed as numbers, bad
-items refused naming the item."""
+"""bench/tdmpc2_racing.py's `--plan FIELD=VALUE` (planning fields parsed as numbers, bad
+items refused naming the item) and `--dynamics` (the task moved to that source)."""
 
 from __future__ import annotations
 
@@ -32,3 +32,17 @@ def test_plan_fields_are_config_fields():
     m = load_bench("tdmpc2_racing")
     fields = TDMPC2Config.__dataclass_fields__
     assert all(name in fields for name in m.PLAN_FIELDS)
+
+
+def test_dynamics_flag_moves_the_task_to_that_source_and_refuses_unknown_names():
+    from pia.commands.pipeline import builtin_presets
+    from pia.pipeline.finetune import source_name
+
+    bench = load_bench("tdmpc2_racing")
+    cfg = builtin_presets()["mini"]
+    assert source_name(cfg) == "target"
+    ode = bench.with_dynamics(cfg, "ode")
+    assert ode.finetune.dynamics == "ode" and source_name(ode) == "ode"
+    assert ode.finetune.track == cfg.finetune.track and ode.agent == cfg.agent
+    with pytest.raises(SystemExit, match="--dynamics 'warp'"):
+        bench.with_dynamics(cfg, "warp")
