@@ -71,9 +71,9 @@ def main() -> None:
     args = p.parse_args()
     if args.against and len(args.against) != len(args.tables):
         raise SystemExit(f"--against: {len(args.against)} tables for {len(args.tables)}")
+    tables = {path: read_table(path) for path in [*args.tables, *args.against]}
     curves = {}
-    for path in [*args.tables, *args.against]:
-        table = read_table(path)
+    for path, table in tables.items():
         curves[str(path)] = (curve(table), table["rows"].get("random policy"), table["dynamics"])
         print(f"{path} (start {table['args']['start']}, {table['args']['cars']} cars, "
               f"cap {table['args']['max_steps']} steps)")  # fmt: skip
@@ -82,8 +82,7 @@ def main() -> None:
             print(f"{step:7d} {row['distance_mean_m']:8.0f} {row['distance_median_m']:9.0f} "
                   f"{row['full_laps_driven']:5d}")  # fmt: skip
     if args.against:
-        tables = zip(args.tables, args.against, strict=True)
-        pairs = [(read_table(a), read_table(b)) for a, b in tables]
+        pairs = [(tables[a], tables[b]) for a, b in zip(args.tables, args.against, strict=True)]
         counts = agreement(pairs, args.drive_m)
         print(f"snapshots driving >= {args.drive_m:.0f} m, tables vs --against: {counts}")
         from start_persistence import fisher_two_sided

@@ -4,8 +4,9 @@ Reads every evidence directory of reference/figures/standing_start/ (or the dire
 that holds both `rest_eval.json` (bench/tdmpc2_racing.py --start line: the pretrained and the
 finetuned planner driven from rest without exploration, 8 cars) and the finetuning episodes,
 and splits the runs by whether the *pretrained* planner drives from rest (mean distance >=
-`--drive-m`, default 750 m: half of what 30 s allow; the distances are bimodal, a crash in
-the first corner at 13-40 m or the whole cap at 900-1,540 m). Per group: runs, how many lap
+`--drive-m`, default 750 m: half of what 30 s allow; the distances are bimodal, a crash
+in the first corner or most of the cap: no committed rest evaluation of a planner lies
+between 641 and 885 m, 2026-12-25). Per group: runs, how many lap
 in finetuning episode 0 (zero-shot with finetuning's exploration), the laps of the later
 episodes (after the first updates), and how many finetuned planners drive from rest; with a
 two-sided Fisher exact test of "finetuned drives" against "pretrained drives" (runs forked

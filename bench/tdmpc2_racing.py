@@ -118,13 +118,13 @@ def _plan_field(item: str) -> tuple[str, int | float]:
 
 def with_dynamics(cfg: RunConfig, name: str) -> RunConfig:
     """`cfg` driving its finetuning task in dynamics `name` (`--dynamics`); the task vector's
-    source follows (pia.pipeline.finetune.source_name). SystemExit naming the flag for an
-    unknown name."""
-    from pia.dynamics.registry import dynamics_names
-
-    if name not in dynamics_names():
-        raise SystemExit(f"--dynamics {name!r}: not one of {', '.join(dynamics_names())}")
-    return dataclasses.replace(cfg, finetune=dataclasses.replace(cfg.finetune, dynamics=name))
+    source follows (pia.pipeline.finetune.source_name). An unknown name is the config's own
+    error (its choices), as a SystemExit naming the flag."""
+    try:
+        finetune = dataclasses.replace(cfg.finetune, dynamics=name)
+    except ValueError as err:
+        raise SystemExit(f"--dynamics {name!r}: {err}") from None
+    return dataclasses.replace(cfg, finetune=finetune)
 
 
 def main() -> None:
