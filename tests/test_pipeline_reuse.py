@@ -9,6 +9,7 @@ import json
 
 import numpy as np
 import pytest
+from checkpoint_arrays import checkpoint_arrays
 
 import cli
 
@@ -37,8 +38,7 @@ def _pretrain(flags, *extra):
 
 
 def _arrays(run_dir):
-    with np.load(run_dir / "checkpoints" / "pretrained.npz", allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
+    return checkpoint_arrays(run_dir / "checkpoints" / "pretrained")
 
 
 @pytest.fixture(scope="module")

@@ -8,6 +8,7 @@ import json
 import jax
 import numpy as np
 import pytest
+from checkpoint_arrays import checkpoint_arrays
 
 import cli
 from pia import checkpoint
@@ -16,11 +17,6 @@ from pia.pipeline.config import BufferConfig, RunConfig
 from pia.pipeline.rundir import RunDir
 
 BASE = ["--preset", "smoke", "--method", "sac-ode", "--buffer.sim_tracks"]  # ODE data only
-
-
-def _arrays(path):
-    with np.load(path.with_suffix(".npz"), allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
 
 
 @pytest.fixture(scope="module")
@@ -59,8 +55,8 @@ def test_warm_start_reads_the_ode_data_alone_then_sac_runs_online(straight, monk
     assert seen and set(seen) == {"ode"}
     # same seed, same warm start
     a, b = (
-        _arrays(ck / "warm-start"),
-        _arrays(other.for_method("sac-ode").checkpoints / "warm-start"),
+        checkpoint_arrays(ck / "warm-start"),
+        checkpoint_arrays(other.for_method("sac-ode").checkpoints / "warm-start"),
     )
     assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
     # stage C starts from it: the policy acts from the first step, no uniform phase
@@ -97,8 +93,8 @@ def test_an_interrupted_warm_start_resumes_to_the_same_agent(straight, tmp_path,
     assert checkpoint.load_meta(ck / "warm-start-latest")["step"] == 40
     assert not (ck / "warm-start.json").exists()
     assert cli.main(["pretrain", *BASE, "--run-dir", str(resumed)]) == 0
-    a = _arrays(straight / "methods" / "sac-ode" / "checkpoints" / "warm-start")
-    b = _arrays(ck / "warm-start")
+    a = checkpoint_arrays(straight / "methods" / "sac-ode" / "checkpoints" / "warm-start")
+    b = checkpoint_arrays(ck / "warm-start")
     assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
     assert cli.main(["finetune", *BASE, "--run-dir", str(resumed)]) == 0  # finds warm-start
     assert len(list((resumed / "methods" / "sac-ode" / "episodes").glob("finetune-*"))) == 2

@@ -6,6 +6,7 @@ import json
 
 import jax
 import numpy as np
+from checkpoint_arrays import checkpoint_arrays
 
 import cli
 from pia import checkpoint
@@ -16,11 +17,6 @@ from pia.pipeline import finetune as finetune_mod
 
 FAST = ["--preset", "smoke", "--method", "tdmpc2-scratch", "--finetune.episodes", "2",
         "--finetune.max_episode_steps", "40", "--finetune.updates_per_step", "0.2"]  # fmt: skip
-
-
-def _arrays(path):
-    with np.load(path.with_suffix(".npz"), allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
 
 
 def _no_offline(*a, **k):
@@ -55,7 +51,10 @@ def test_scratch_learns_online_only_from_the_initial_agent(tmp_path, monkeypatch
         == sum(int(np.ceil(json.loads(p.read_text())["episode_steps"] * 0.2)) for p in eps)
         and steps > 0
     )
-    before, after = _arrays(ckpt / "pretrained"), _arrays(ckpt / "finetune-latest")
+    before, after = (
+        checkpoint_arrays(ckpt / "pretrained"),
+        checkpoint_arrays(ckpt / "finetune-latest"),
+    )
     assert any(not np.array_equal(before[k], after[k]) for k in before if k in after)
     table = (run_dir / "report" / "appendix_e.md").read_text()
     assert "| TD-MPC2 scratch (smoke, redwood, optimal) |" in table

@@ -6,14 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from checkpoint_arrays import checkpoint_arrays
 
 import cli
 from pia.pipeline import finetune as finetune_mod
-
-
-def _arrays(path) -> dict[str, np.ndarray]:
-    with np.load(path.with_suffix(".npz"), allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
 
 
 def _lines(run_dir, stage):
@@ -49,8 +45,8 @@ def test_smoke_pipeline_end_to_end_and_resume(tmp_path, interrupt):
     kept = sorted(p.stem for p in ckpts.glob("pretrain-step-*.json"))
     assert kept == ["pretrain-step-000010", "pretrain-step-000020"]
     # the snapshot of the step the resume point was written at is that state
-    latest = _arrays(ckpts / "pretrain-latest")
-    np.testing.assert_equal(_arrays(ckpts / "pretrain-step-000020"), latest)
+    latest = checkpoint_arrays(ckpts / "pretrain-latest")
+    np.testing.assert_equal(checkpoint_arrays(ckpts / "pretrain-step-000020"), latest)
 
     # ... and finetuning during its second episode.
     assert cli.main(["pretrain", *args, "--keep-every", "10"]) == 0
@@ -60,8 +56,8 @@ def test_smoke_pipeline_end_to_end_and_resume(tmp_path, interrupt):
     # snapshots (`--keep-every`) go on after the resume; the last is the stage's output
     kept = sorted(p.stem for p in ckpts.glob("pretrain-step-*.json"))
     assert kept == [f"pretrain-step-{s:06d}" for s in (10, 20, 30, 40)]
-    final = _arrays(ckpts / "pretrained")
-    np.testing.assert_equal(_arrays(ckpts / "pretrain-step-000040"), final)
+    final = checkpoint_arrays(ckpts / "pretrained")
+    np.testing.assert_equal(checkpoint_arrays(ckpts / "pretrain-step-000040"), final)
     meta = json.loads((ckpts / "pretrain-step-000030.json").read_text())
     assert meta["stage"] == "pretrain-snapshot"
     assert {"config_sha256", "buffer_sha256", "track_vocab"} <= set(meta)
