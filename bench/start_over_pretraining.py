@@ -38,17 +38,20 @@ def curve(table: dict) -> list[tuple[int, dict]]:
     return sorted(rows, key=lambda r: r[0])
 
 
-def agreement(pairs: list[tuple[dict, dict]], drive_m: float) -> dict[str, int]:
-    """Counts of snapshots (matched by step) that drive (mean >= drive_m) in both tables of
-    a pair, in the first only, in the second only, in neither; a step missing from either
-    table is a SystemExit naming it."""
+def agreement(
+    pairs: list[tuple[dict, dict]], drive_m: float, second_m: float | None = None
+) -> dict[str, int]:
+    """Counts of snapshots (matched by step) that drive (mean >= drive_m; >= second_m in the
+    second table when given) in both tables of a pair, in the first only, in the second
+    only, in neither; a step missing from either table is a SystemExit naming it."""
+    second_m = drive_m if second_m is None else second_m
     counts = {"both": 0, "first only": 0, "second only": 0, "neither": 0}
     for first, second in pairs:
         a, b = dict(curve(first)), dict(curve(second))
         if set(a) != set(b):
             raise SystemExit(f"--against: the tables keep other steps ({sorted(set(a) ^ set(b))})")
         for step in sorted(a):
-            x, y = a[step]["distance_mean_m"] >= drive_m, b[step]["distance_mean_m"] >= drive_m
+            x, y = a[step]["distance_mean_m"] >= drive_m, b[step]["distance_mean_m"] >= second_m
             key = "both" if x and y else "first only" if x else "second only" if y else "neither"
             counts[key] += 1
     return counts
@@ -68,6 +71,9 @@ def main() -> None:
     p.add_argument("--against", type=Path, nargs="*", default=[],
                    help="the same snapshots in other dynamics, one table per table")  # fmt: skip
     p.add_argument("--drive-m", type=float, default=750.0, help="'drives from rest' threshold")
+    p.add_argument("--drive-m-against", type=float, default=None,
+                   help="the threshold in the --against tables (default --drive-m), for "
+                   "another track or cap")  # fmt: skip
     args = p.parse_args()
     if args.against and len(args.against) != len(args.tables):
         raise SystemExit(f"--against: {len(args.against)} tables for {len(args.tables)}")
@@ -83,8 +89,10 @@ def main() -> None:
                   f"{row['full_laps_driven']:5d}")  # fmt: skip
     if args.against:
         pairs = [(tables[a], tables[b]) for a, b in zip(args.tables, args.against, strict=True)]
-        counts = agreement(pairs, args.drive_m)
-        print(f"snapshots driving >= {args.drive_m:.0f} m, tables vs --against: {counts}")
+        against_m = args.drive_m if args.drive_m_against is None else args.drive_m_against
+        counts = agreement(pairs, args.drive_m, against_m)
+        print(f"snapshots driving >= {args.drive_m:.0f} m (--against: >= {against_m:.0f} m), "
+              f"tables vs --against: {counts}")  # fmt: skip
         from start_persistence import fisher_two_sided
 
         p_value = fisher_two_sided(counts["both"], counts["first only"],

@@ -22,6 +22,7 @@ import numpy as np
 
 from pia.env.driver import ReferenceDriver, drive
 from pia.env.vector import RacingVectorEnv
+from pia.pipeline.buffer import track_vocab
 from pia.pipeline.checks import optional_kind
 from pia.pipeline.config import RunConfig
 from pia.pipeline.finetune import task_ids
@@ -127,6 +128,23 @@ def with_dynamics(cfg: RunConfig, name: str) -> RunConfig:
     return dataclasses.replace(cfg, finetune=finetune)
 
 
+def with_track(cfg: RunConfig, name: str) -> RunConfig:
+    """`cfg` driving track `name` instead of its finetuning track (`--track`: e.g. one of its
+    training tracks, to judge a checkpoint where the method may look). The agent's track
+    slots come from the config's tracks, the finetuning one included, so a move that would
+    change them (a track outside the run's, or a finetuning track no dataset shares) is
+    refused as a SystemExit naming the flag and the run's tracks."""
+    moved = dataclasses.replace(cfg, finetune=dataclasses.replace(cfg.finetune, track=name))
+    vocab = track_vocab(cfg)
+    if track_vocab(moved) != vocab:
+        raise SystemExit(
+            f"--track {name!r}: the agent's track slots would change ({vocab} -> "
+            f"{track_vocab(moved)}); drive a track of the run's datasets, with the finetuning "
+            "track in them too"
+        )
+    return moved
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--run-dir", required=True)
@@ -140,6 +158,10 @@ def main() -> None:
         "--dynamics", default=None,
         help="drive in these dynamics instead of the run's finetuning ones (e.g. ode: the "
         "cheap simulator of the offline data; the agent is told that source)",
+    )  # fmt: skip
+    p.add_argument(
+        "--track", default=None,
+        help="drive this track of the run (e.g. a training track) instead of its finetuning one",
     )  # fmt: skip
     p.add_argument("--cars", type=int, default=8)
     p.add_argument("--start", default="line", help="line | random")
@@ -168,6 +190,8 @@ def main() -> None:
     cfg = RunConfig.from_dict(json.loads((run / "config.json").read_text()))
     if args.dynamics is not None:
         cfg = with_dynamics(cfg, args.dynamics)
+    if args.track is not None:
+        cfg = with_track(cfg, args.track)
     f = cfg.finetune
     env = RacingVectorEnv(
         num_envs=args.cars,

@@ -70,5 +70,8 @@ def test_snapshot_agreement_pairs_steps_across_dynamics_and_refuses_other_steps(
     assert m.agreement([(target, ode)], 750.0) == {
         "both": 1, "first only": 1, "second only": 1, "neither": 1}  # fmt: skip
     assert m.agreement([(target, ode), (ode, ode)], 750.0)["both"] == 3
+    # another threshold in the second table (another track or cap): 800 m is short of 1000
+    assert m.agreement([(target, ode)], 750.0, 1000.0) == {
+        "both": 1, "first only": 1, "second only": 0, "neither": 2}  # fmt: skip
     with pytest.raises(SystemExit, match="other steps"):
         m.agreement([(target, table(1.0, 2.0))], 750.0)

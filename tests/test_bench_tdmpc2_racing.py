@@ -1,7 +1,10 @@
 """bench/tdmpc2_racing.py's `--plan FIELD=VALUE` (planning fields parsed as numbers, bad
-items refused naming the item) and `--dynamics` (the task moved to that source)."""
+items refused naming the item), `--dynamics` (the task moved to that source) and `--track`
+(another track of the run, its track slots unchanged)."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import pytest
 from bench_scripts import load_bench
@@ -46,3 +49,23 @@ def test_dynamics_flag_moves_the_task_to_that_source_and_refuses_unknown_names()
     assert ode.finetune.track == cfg.finetune.track and ode.agent == cfg.agent
     with pytest.raises(SystemExit, match="--dynamics 'warp'"):
         bench.with_dynamics(cfg, "warp")
+
+
+def test_track_flag_drives_a_training_track_and_refuses_tracks_outside_the_run():
+    from pia.commands.pipeline import builtin_presets
+    from pia.pipeline.buffer import track_vocab
+    from pia.pipeline.finetune import task_ids
+
+    bench = load_bench("tdmpc2_racing")
+    cfg = builtin_presets()["mini"]
+    train = cfg.buffer.sim_tracks[0]
+    moved = bench.with_track(cfg, train)
+    assert moved.finetune.track == train and moved.finetune.dynamics == cfg.finetune.dynamics
+    assert task_ids(moved)[0] == track_vocab(cfg).index(train) != task_ids(cfg)[0]
+    with pytest.raises(SystemExit, match="--track 'sequoia': the agent's track slots would"):
+        bench.with_track(cfg, "sequoia")
+    alone = dataclasses.replace(
+        cfg, buffer=dataclasses.replace(cfg.buffer, ode_tracks=("redwood",))
+    )
+    with pytest.raises(SystemExit, match=r"--track 'alder'.*'oval'.*->"):
+        bench.with_track(alone, train)  # the finetuning track would lose its slot
