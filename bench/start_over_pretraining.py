@@ -4,12 +4,14 @@ Reads one or more tables of `bench/tdmpc2_racing.py --snapshots --start line --o
 seed: the run's `pretrain-step-NNNNNN` checkpoints, kept with `cli.py pretrain --keep-every
 N`, each driven from rest on the same seeded starts) and prints, per kept step, the mean and
 median distance and the cars that drove a full lap; `--png` draws the mean distance against
-the pretraining step, one line per table, with the random policy's distance for scale. The
-question it answers (issue 14): is a zero-shot start from rest a stable property of the
-pretrained agent, or one that comes and goes between nearby checkpoints? `--against` takes
-the same snapshots driven in other dynamics (`tdmpc2_racing.py --dynamics ode`), one table
-per table, and counts how often a snapshot that drives (`--drive-m`) in one drives in the
-other, with Fisher's exact test: could the cheap simulator pick the checkpoint?
+the pretraining step, one line per table (the `--against` tables dashed, each labelled with
+its dynamics and track), with the random policy's distance for scale. The question it
+answers (issue 14): is a zero-shot start from rest a stable property of the pretrained
+agent, or one that comes and goes between nearby checkpoints? `--against` takes the same
+snapshots driven in other dynamics or on another track (`tdmpc2_racing.py --dynamics ode`,
+`--track alder`; `--drive-m-against` for another cap), one table per table, and counts how
+often a snapshot that drives (`--drive-m`) in one drives in the other, with Fisher's exact
+test: could the cheap simulator, or a training track, pick the checkpoint?
 
     python bench/start_over_pretraining.py runs/snap-s0/rest_snapshots.json --png curve.png
     python bench/start_over_pretraining.py runs/snap-s?/rest_snapshots.json \
@@ -64,7 +66,7 @@ def read_table(path: Path) -> dict:
         raise SystemExit(f"{path}: not a readable tdmpc2_racing.py table ({err})") from None
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("tables", nargs="+", type=Path, help="tdmpc2_racing.py --snapshots JSON")
     p.add_argument("--png", type=Path, default=None, help="draw the curves here")
@@ -74,13 +76,15 @@ def main() -> None:
     p.add_argument("--drive-m-against", type=float, default=None,
                    help="the threshold in the --against tables (default --drive-m), for "
                    "another track or cap")  # fmt: skip
-    args = p.parse_args()
+    args = p.parse_args(argv)
     if args.against and len(args.against) != len(args.tables):
         raise SystemExit(f"--against: {len(args.against)} tables for {len(args.tables)}")
     tables = {path: read_table(path) for path in [*args.tables, *args.against]}
     curves = {}
     for path, table in tables.items():
-        curves[str(path)] = (curve(table), table["rows"].get("random policy"), table["dynamics"])
+        where = f"{table['dynamics']}, {table['track']}"
+        curves[str(path)] = (curve(table), table["rows"].get("random policy"), where,
+                             path in args.against)  # fmt: skip
         print(f"{path} (start {table['args']['start']}, {table['args']['cars']} cars, "
               f"cap {table['args']['max_steps']} steps)")  # fmt: skip
         print(f"{'step':>7s} {'mean m':>8s} {'median m':>9s} {'laps':>5s}")
@@ -106,13 +110,13 @@ def main() -> None:
 
         fig, ax = plt.subplots(figsize=(7, 3.6))
         colours: dict[str, str] = {}
-        for label, (rows, random_row, dynamics) in curves.items():
+        for label, (rows, random_row, where, against) in curves.items():
             steps = [s for s, _ in rows]
             name = Path(label).parent.name or label
             colour = colours.setdefault(name, f"C{len(colours)}")  # one colour per run
-            style = "o-" if dynamics == "target" else "s--"
+            style = "s--" if against else "o-"  # the --against tables dashed
             line = ax.plot(steps, [r["distance_mean_m"] for _, r in rows], style, ms=3,
-                           color=colour, label=f"{name} ({dynamics})")[0]  # fmt: skip
+                           color=colour, label=f"{name} ({where})")[0]  # fmt: skip
             if random_row:
                 ax.axhline(random_row["distance_mean_m"], color=line.get_color(), ls=":", lw=1)
         ax.set_xlabel("pretraining updates")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 from math import comb
+from pathlib import Path
 
 import pytest
 from bench_scripts import load_bench
@@ -75,3 +76,29 @@ def test_snapshot_agreement_pairs_steps_across_dynamics_and_refuses_other_steps(
         "both": 1, "first only": 1, "second only": 0, "neither": 2}  # fmt: skip
     with pytest.raises(SystemExit, match="other steps"):
         m.agreement([(target, table(1.0, 2.0))], 750.0)
+
+
+def test_snapshot_command_pairs_tables_with_their_own_thresholds_and_draws(
+    tmp_path, monkeypatch, capsys
+):
+    pytest.importorskip("matplotlib")
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "bench"))
+    m = load_bench("start_over_pretraining")
+
+    def table(path, track, *distances):
+        rows = {"random policy": _row(1.0)} | {
+            f"tdmpc2 pretrain-step-{1000 * (i + 1):06d} (MPPI)": _row(d)
+            for i, d in enumerate(distances)}  # fmt: skip
+        blob = {"rows": rows, "dynamics": "target", "track": track,
+                "args": {"start": "line", "cars": 4, "max_steps": 500}}  # fmt: skip
+        path.write_text(json.dumps(blob))
+        return path
+
+    oval = table(tmp_path / "oval.json", "oval", 20.0, 900.0, 1500.0)
+    alder = table(tmp_path / "alder.json", "alder", 450.0, 450.0, 100.0)
+    png = tmp_path / "curve.png"
+    m.main([str(oval), "--against", str(alder), "--drive-m-against", "400", "--png", str(png)])
+    out = capsys.readouterr().out
+    assert "(--against: >= 400 m)" in out
+    assert "{'both': 1, 'first only': 1, 'second only': 1, 'neither': 0}" in out
+    assert png.stat().st_size > 1000
