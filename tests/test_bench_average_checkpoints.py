@@ -5,11 +5,11 @@ from __future__ import annotations
 import jax
 import numpy as np
 import pytest
+from bench_scripts import load_bench
 
 from pia import checkpoint
 from pia.tdmpc2 import agent
 from pia.tdmpc2.config import preset
-from tests.bench_scripts import load_bench
 
 CFG = preset("tiny", num_tracks=2)
 
