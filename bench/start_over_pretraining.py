@@ -71,7 +71,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("tables", nargs="+", type=Path, help="tdmpc2_racing.py --snapshots JSON")
     p.add_argument("--png", type=Path, default=None, help="draw the curves here")
     p.add_argument("--against", type=Path, nargs="*", default=[],
-                   help="the same snapshots in other dynamics, one table per table")  # fmt: skip
+                   help="the same snapshots in other dynamics or on another track, one table "
+                   "per table")  # fmt: skip
     p.add_argument("--drive-m", type=float, default=750.0, help="'drives from rest' threshold")
     p.add_argument("--drive-m-against", type=float, default=None,
                    help="the threshold in the --against tables (default --drive-m), for "
