@@ -23,31 +23,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from itertools import combinations
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from standing_start_table import by_variant, is_run, parse_labels  # noqa: E402
 
 PLANNERS = (("pretrained", "pretrained"), ("finetune-latest", "finetuned"))
 """The evaluation rows compared (`tdmpc2 NAME (MPPI)`) and their names in the table."""
 
 SAME_STARTS = ("seed", "cars", "start", "max_steps")
 """The evaluation arguments that fix the starts; every run of a table must share them."""
-
-
-def is_run(path: Path) -> bool:
-    """A run directory (config.json) or an evidence directory (run_config.json)."""
-    return (path / "config.json").exists() or (path / "run_config.json").exists()
-
-
-def variant(name: str) -> str:
-    head, sep, tail = name.rpartition("-s")
-    return head if sep and tail.isdigit() else name
-
-
-def seed_of(name: str) -> int | None:
-    head, sep, tail = name.rpartition("-s")
-    return int(tail) if sep and tail.isdigit() else None
 
 
 def run_row(run: Path) -> dict:
@@ -95,13 +84,6 @@ def check_same_starts(rows: list[dict]) -> None:
                                                                strict=True) if a != b]  # fmt: skip
             raise SystemExit(f"{r['run']}: evaluated on other starts than {first['run']} "
                              f"({'; '.join(diff)}); its distances would not compare")  # fmt: skip
-
-
-def by_variant(rows: list[dict]) -> dict[str, list[dict]]:
-    groups: dict[str, list[dict]] = {}
-    for r in rows:
-        groups.setdefault(variant(r["run"]), []).append(r)
-    return groups
 
 
 def permutation_p(a: list[float], b: list[float]) -> float:
@@ -190,17 +172,6 @@ def figure(rows: list[dict], path: Path, labels: dict[str, str] | None = None) -
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
-
-
-def parse_labels(items: list[str]) -> dict[str, str]:
-    """--label VARIANT=TEXT items -> {variant: text}; SystemExit naming a malformed one."""
-    out = {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        if not sep or not name or not text:
-            raise SystemExit(f"--label {item!r}: expected VARIANT=TEXT")
-        out[name] = text
-    return out
 
 
 def main(argv: list[str] | None = None) -> None:
