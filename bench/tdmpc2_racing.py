@@ -117,6 +117,25 @@ def _plan_field(item: str) -> tuple[str, int | float]:
     return key, value
 
 
+def planning_changes(args: argparse.Namespace) -> dict:
+    """The TDMPC2Config fields the MPPI rows plan with instead of the checkpoint's, from the
+    flags that set them (None: unchanged). `--plan-without-termination` plans with
+    `episodic` off: a trained termination head stays in the weights but no predicted
+    termination ends a trajectory (pia.tdmpc2.planner.estimate_value), which separates what
+    the head does to planning from what training with it did to the rest of the model."""
+    return {
+        k: v
+        for k, v in (
+            ("uncertainty", args.uncertainty),
+            ("uncertainty_coef", args.uncertainty_coef),
+            ("max_std", args.max_std),
+            ("prior_mean", args.prior_mean),
+            ("episodic", False if args.plan_without_termination else None),
+        )
+        if v is not None
+    }
+
+
 def with_dynamics(cfg: RunConfig, name: str) -> RunConfig:
     """`cfg` driving its finetuning task in dynamics `name` (`--dynamics`); the task vector's
     source follows (pia.pipeline.finetune.source_name). An unknown name is the config's own
@@ -179,6 +198,10 @@ def main() -> None:
         help="plan from the policy prior's trajectory (TDMPC2Config.prior_mean)",
     )  # fmt: skip
     p.add_argument(
+        "--plan-without-termination", action="store_true",
+        help="plan without the termination head's masks (episodic off; the head stays trained)",
+    )  # fmt: skip
+    p.add_argument(
         "--plan", nargs="*", default=[], metavar="FIELD=VALUE",
         help="other TDMPC2Config planning fields for the MPPI rows, e.g. temperature=0.05 "
         "num_elites=64 (ints and floats as written)",
@@ -215,16 +238,7 @@ def main() -> None:
         if not path.with_suffix(".json").exists():
             print(f"skipping {name}: {path}.json not found")
             continue
-        planner = {
-            k: v
-            for k, v in (
-                ("uncertainty", args.uncertainty),
-                ("uncertainty_coef", args.uncertainty_coef),
-                ("max_std", args.max_std),
-                ("prior_mean", args.prior_mean),
-            )
-            if v is not None
-        } | extra_planner
+        planner = planning_changes(args) | extra_planner
         tag = "".join(f" {k}={v}" for k, v in planner.items())
         tag += " explore" if args.explore else ""
         policies[f"tdmpc2 {name} (MPPI{tag})"] = planner_policy(

@@ -69,3 +69,16 @@ def test_track_flag_drives_a_training_track_and_refuses_tracks_outside_the_run()
     )
     with pytest.raises(SystemExit, match=r"--track 'alder'.*'oval'.*->"):
         bench.with_track(alone, train)  # the finetuning track would lose its slot
+
+
+def test_planning_changes_take_only_the_flags_given():
+    import argparse
+
+    m = load_bench("tdmpc2_racing")
+    unset = {"uncertainty": None, "uncertainty_coef": None, "max_std": None, "prior_mean": None}
+    assert m.planning_changes(argparse.Namespace(**unset, plan_without_termination=False)) == {}
+    changes = m.planning_changes(
+        argparse.Namespace(**unset | {"max_std": 0.5}, plan_without_termination=True)
+    )
+    assert changes == {"max_std": 0.5, "episodic": False}
+    TDMPC2Config().replace(**changes)  # each a config field
