@@ -30,13 +30,14 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from standing_start_table import by_variant, is_run, parse_labels  # noqa: E402
+from standing_start_table import by_variant, episode_files, parse_labels, require_runs  # noqa: E402
 
 PLANNERS = (("pretrained", "pretrained"), ("finetune-latest", "finetuned"))
 """The evaluation rows compared (`tdmpc2 NAME (MPPI)`) and their names in the table."""
 
 SAME_STARTS = ("seed", "cars", "start", "max_steps")
-"""The evaluation arguments that fix the starts; every run of a table must share them."""
+"""The evaluation arguments that fix the starts (with its track and dynamics); every run of a
+table must share them."""
 
 
 def run_row(run: Path) -> dict:
@@ -52,7 +53,7 @@ def run_row(run: Path) -> dict:
         rows, args = ev["rows"], ev["args"]
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise SystemExit(f"{path}: not a tdmpc2_racing.py table ({exc})") from exc
-    starts = tuple(args.get(k) for k in SAME_STARTS) + (ev.get("track"), ev.get("dynamics"))
+    starts = {k: args.get(k) for k in SAME_STARTS} | {k: ev.get(k) for k in ("track", "dynamics")}
     row: dict = {"run": run.name, "starts": starts}
     for name, r in rows.items():
         if name.startswith("random"):
@@ -66,11 +67,9 @@ def run_row(run: Path) -> dict:
         row[f"{label}_m"] = r["distance_mean_m"]
         row[f"{label}_median_m"] = r["distance_median_m"]
         row[f"{label}_full"] = int(r.get("reasons", {}).get("time_limit", 0))
-    folder = run / "episodes" if (run / "episodes").is_dir() else run
-    episodes = [json.loads(p.read_text()) for p in sorted(folder.glob("finetune-*.json"))]
+    episodes = [json.loads(p.read_text()) for p in episode_files(run)]
     row["episodes"] = len(episodes)
     row["episodes_to_cap"] = sum(e.get("reason") == "time_limit" for e in episodes)
-    row["cars"] = args.get("cars")
     return row
 
 
@@ -79,9 +78,8 @@ def check_same_starts(rows: list[dict]) -> None:
     first = rows[0]
     for r in rows[1:]:
         if r["starts"] != first["starts"]:
-            names = SAME_STARTS + ("track", "dynamics")
-            diff = [f"{k} {a!r} vs {b!r}" for k, a, b in zip(names, r["starts"], first["starts"],
-                                                               strict=True) if a != b]  # fmt: skip
+            diff = [f"{k} {v!r} vs {first['starts'][k]!r}" for k, v in r["starts"].items()
+                    if v != first["starts"][k]]  # fmt: skip
             raise SystemExit(f"{r['run']}: evaluated on other starts than {first['run']} "
                              f"({'; '.join(diff)}); its distances would not compare")  # fmt: skip
 
@@ -126,7 +124,7 @@ def table(rows: list[dict], base: str | None = None) -> str:
             cells.append(f"{np.mean(v):,.0f} [{min(v):,.0f}, {max(v):,.0f}]")
         full = sum(r["finetuned_full"] for r in rs)
         line = f"| {name} ({len(rs)}) | {' | '.join(cells)} | {full} of " \
-               f"{sum(r['cars'] or 0 for r in rs)} |"  # fmt: skip
+               f"{sum(r['starts']['cars'] or 0 for r in rs)} |"  # fmt: skip
         if base is not None:
             if name == base:
                 line += " - | - |"
@@ -166,7 +164,7 @@ def figure(rows: list[dict], path: Path, labels: dict[str, str] | None = None) -
                       rotation=30, ha="right", fontsize=8)  # fmt: skip
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel("mean distance from the rolling starts (m)")
-    cars, steps = rows[0]["starts"][1], rows[0]["starts"][3]
+    cars, steps = rows[0]["starts"]["cars"], rows[0]["starts"]["max_steps"]
     fig.suptitle(f"each dot one seed ({cars} cars, {steps} steps), bar: mean over seeds",
                  fontsize=9)  # fmt: skip
     fig.tight_layout()
@@ -185,10 +183,7 @@ def main(argv: list[str] | None = None) -> None:
                     help="the figure's name for a variant (repeatable)")  # fmt: skip
     args = ap.parse_args(argv)
     labels = parse_labels(args.label)  # malformed flags stop before any work
-    missing = [r for r in args.runs if not is_run(Path(r))]
-    if missing:
-        raise SystemExit(f"not a run or evidence directory (no config.json or "
-                         f"run_config.json): {', '.join(missing)}")  # fmt: skip
+    require_runs(args.runs)
     rows = [run_row(Path(r)) for r in args.runs]
     check_same_starts(rows)
     text = table(rows, args.base)

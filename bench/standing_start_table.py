@@ -33,6 +33,14 @@ def is_run(path: Path) -> bool:
     return (path / "config.json").exists() or (path / "run_config.json").exists()
 
 
+def require_runs(paths: list[str]) -> None:
+    """SystemExit naming every path that is not a run or evidence directory."""
+    missing = [r for r in paths if not is_run(Path(r))]
+    if missing:
+        raise SystemExit(f"not a run or evidence directory (no config.json or "
+                         f"run_config.json): {', '.join(missing)}")  # fmt: skip
+
+
 def episode_files(run: Path) -> list[Path]:
     """The finetuning episode summaries, in order: RUN/episodes/ or, in an evidence
     directory, beside run_config.json."""
@@ -236,10 +244,7 @@ def main(argv: list[str] | None = None) -> None:
                     help="a variant: each other one's change against it, seed by seed")  # fmt: skip
     args = ap.parse_args(argv)
     labels = parse_labels(args.label)  # a malformed flag stops before any work
-    missing = [r for r in args.runs if not is_run(Path(r))]
-    if missing:
-        raise SystemExit(f"not a run or evidence directory (no config.json or "
-                         f"run_config.json): {', '.join(missing)}")  # fmt: skip
+    require_runs(args.runs)
     rows = [run_row(Path(r)) for r in args.runs]
     text = table(rows)
     if args.base:
