@@ -54,6 +54,15 @@ def test_standing_start_presets_pick_elites_at_temperature_5_and_the_others_as_t
         assert table[name].agent.tdmpc2(num_tracks=2, num_sources=2).temperature == want, name
 
 
+def test_rolling_start_preset_weights_the_termination_head_at_a_tenth():
+    """Issue 14 (reference/tdmpc2.md, "Each choice alone"): `ode` keeps the termination head
+    on, with its BCE at 0.1; the standing-start presets and `paper` keep [T]'s 1."""
+    table = presets(TRAIN, TEST)
+    for name, want in (("default", 1.0), ("mini", 1.0), ("paper", 1.0), ("ode", 0.1)):
+        cfg = table[name].agent.tdmpc2(num_tracks=2, num_sources=2)
+        assert cfg.episodic and cfg.termination_coef == want, name
+
+
 def test_unknown_config_key_is_named():
     blob = RunConfig().to_dict()
     blob["buffer"]["episods"] = 3

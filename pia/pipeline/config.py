@@ -703,8 +703,12 @@ def presets(train_tracks: list[str], test_tracks: list[str]) -> dict[str, RunCon
             num_envs=16,
             max_episode_steps=1500,
         ),
+        # the termination head's BCE at 0.1 of [T]'s weight: at 1 training with it cost
+        # rolling starts ~7x in distance (3 seeds: 207 against 1,538 m zero-shot, 599
+        # against 2,598 m finetuned); the standing-start presets keep 1, where 0.1 cost
+        # every lap (reference/tdmpc2.md, "Each choice alone")
         agent=AgentConfig(preset="cpu", batch_size=256, num_samples=256, iterations=4,
-                          discount=0.97),
+                          discount=0.97, termination_coef=0.1),
         pretrain=PretrainConfig(steps=30000, checkpoint_every=1000, log_every=250),
         finetune=FinetuneConfig(track=test_tracks[0], dynamics="ode", episodes=8,
                                 max_episode_steps=1500, updates_per_step=0.5, start="random"),
