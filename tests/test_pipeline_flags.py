@@ -48,6 +48,7 @@ BAD = [
     ("--agent.num_elites", ["-1"], ">= 0"),
     ("--agent.num_pi_trajs", ["-2"], ">= -1"),
     ("--agent.episodic", ["maybe"], "must be true or false"),
+    ("--agent.termination_detach", ["maybe"], "must be true or false"),
     ("--agent.entropy_form", ["bell"], "choose one of"),
     ("--agent.bc_coef", ["-0.5"], ">= 0"),
     ("--agent.bc_coef", ["nan"], "finite"),

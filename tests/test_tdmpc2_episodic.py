@@ -96,6 +96,26 @@ def test_termination_head_learns_the_flag():
     assert ((p > 0.5) == truth).mean() > 0.8
 
 
+@pytest.mark.parametrize("detach", [False, True])
+def test_detached_termination_head_trains_no_latent(detach):
+    """`termination_detach`: with every other world-model loss weighted 0, one update moves
+    the head either way, and the encoder and dynamics only when the BCE reaches them (Adam
+    without weight decay leaves a parameter with zero gradient where it is)."""
+    cfg = CFG.replace(batch_size=32, consistency_coef=0.0, reward_coef=0.0, value_coef=0.0,
+                      termination_detach=detach)  # fmt: skip
+    state = agent.init(jax.random.PRNGKey(1), cfg, OBS_DIM, ACT_DIM)
+    before = jax.tree_util.tree_map(np.array, state.params)
+    state, _ = agent.update(state, cfg, _episodic_batch(np.random.default_rng(0), 32))
+
+    def moved(name):
+        pairs = zip(jax.tree_util.tree_leaves(before[name]),
+                    jax.tree_util.tree_leaves(state.params[name]), strict=True)  # fmt: skip
+        return any(not np.array_equal(a, np.asarray(b)) for a, b in pairs)
+
+    assert moved("termination")
+    assert moved("encoder") is not detach and moved("dynamics") is not detach
+
+
 def _with_termination_bias(params, bias):
     params = jax.tree_util.tree_map(jnp.copy, params)
     params["termination"][-1]["w"] = jnp.zeros_like(params["termination"][-1]["w"])

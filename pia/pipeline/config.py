@@ -235,6 +235,9 @@ class AgentConfig:
     episodic: bool = param(True)
     """Termination head (official TD-MPC2's episodic mode): predicts crashes and low-speed
     stops, so the planner sees a predicted termination; false is the ablation."""
+    termination_detach: bool = param(False)
+    """Train the termination head on stop-gradient latents, so its BCE shapes no latent
+    (issue 14's test of how the head acts; [T]: false)."""
     entropy_form: str = param("squashed", choices=_entropy_forms)
     """Policy entropy: 'squashed' (tanh-corrected, tdmpc2-jax, the paper's base) or
     'gaussian' (current official TD-MPC2; its prior saturates, reference/tdmpc2.md)."""
@@ -516,6 +519,7 @@ ADDED_FIELDS: dict[tuple[str, str], Any] = {
     ("buffer", "ode_grip_range"): [1.0, 1.0],
     ("buffer", "ode_signal"): "all",
     ("buffer", "driver_lookahead_floor_m"): 0.0,
+    ("agent", "termination_detach"): False,
     **{("agent", name): None for name in PRESET_FIELDS},
 }
 """(section, field) -> its value (as JSON) that reproduces the behaviour before the field

@@ -156,7 +156,8 @@ def _apply(
         total = cfg.consistency_coef * cons + cfg.reward_coef * rew + cfg.value_coef * val
         term = jnp.float32(0.0)
         if cfg.episodic:  # [T]: unweighted BCE over the H predicted latents z_1..z_H
-            term = losses.termination_loss(wm.termination_logit(p, cfg, zs, task), terminated)
+            z_term = jax.lax.stop_gradient(zs) if cfg.termination_detach else zs
+            term = losses.termination_loss(wm.termination_logit(p, cfg, z_term, task), terminated)
             total = total + cfg.termination_coef * term
         latents = jnp.concatenate([z0[None], zs], axis=0)  # (H+1, B, L)
         return total, (cons, rew, val, term, latents)

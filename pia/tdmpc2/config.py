@@ -105,6 +105,10 @@ class TDMPC2Config(FrozenConfig):
     predicted termination (p > 0.5). The TD target masks terminal steps either way."""
     termination_coef: float = 1.0
     """Weight of the termination BCE ([T] termination_coef)."""
+    termination_detach: bool = False
+    """Train the termination head on stop-gradient latents, so its BCE trains the head alone
+    and not the encoder and dynamics ([T]: False). Not in [T] or [J]: issue 14's test of
+    whether the head's effect on the two starts comes through the latent it shapes."""
     bc_coef: float = 0.0
     """Weight of a behaviour-cloning term on the policy prior: bc_coef * mean_t rho^t
     ||tanh(mu(z_t)) - a_t||^2 / A against the batch's actions (TD3+BC's regulariser, not in
