@@ -172,6 +172,16 @@ def test_bad_flag_stops_before_any_work_naming_the_flag(tmp_path, capsys, comman
     assert not run_dir.exists()  # no config.json froze the bad value: the corrected rerun works
 
 
+def test_a_detached_termination_head_without_a_head_is_refused(tmp_path, capsys):
+    run_dir = tmp_path / "r"
+    argv = ["run", "--preset", "smoke", "--run-dir", str(run_dir), "--agent.episodic", "false",
+            "--agent.termination_detach", "true"]  # fmt: skip
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--agent.termination_detach" in err and "needs episodic" in err, err
+    assert not run_dir.exists()
+
+
 def test_the_value_reported_is_the_value_given(capsys):
     code = cli.main(["build-buffer", "--preset", "smoke", "--finetune.online_fraction", "2"])
     err = capsys.readouterr().err

@@ -157,6 +157,8 @@ class TDMPC2Config(FrozenConfig):
             raise ValueError(f"bc_coef={self.bc_coef!r} must be a finite number >= 0")
         if not (0.0 < self.discount < 1.0 and self.min_std <= self.max_std):
             raise ValueError("need 0 < discount < 1 and min_std <= max_std")
+        if self.termination_detach and not self.episodic:
+            raise ValueError("termination_detach needs episodic: there is no termination head")
 
     @property
     def task_dim(self) -> int:
