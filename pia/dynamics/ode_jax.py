@@ -6,7 +6,9 @@ Same equations, same order, same low-speed regularisation and clipping as the Nu
 1-3 m/s kinematic blend, C.3 static + aero loads, C.4 Magic Formula with E inside the sine,
 C.5 drivetrain, C.6 drag / ramped brakes / capacity clip, C.7 friction ellipse, C.1 rigid
 body, RK4 with two 20 ms substeps per 25 Hz period and the stop guard. Tested equal to the
-NumPy spec in float64 (tests/test_ode_jax.py).
+NumPy spec in float64 (tests/test_ode_jax.py). The sines and arctans of the derivative are
+pia.dynamics.fast_trig's (within 4 ulp of libm's, and vectorised: XLA's own run element by
+element on a CPU and were most of a large batch's time).
 
 Parameters are a pytree (`OdeParams`) rather than the frozen, hashable CarParams, so the
 system identification (pia/sysid/fit.py) can take gradients with respect to them.
@@ -24,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pia.dynamics import fast_trig
 from pia.dynamics._car import LOW_SPEED, RPM_PER_RADPS, SUBSTEP_DT_S, SUBSTEPS
 from pia.jax_x64 import x64
 from pia.params import CarParams
@@ -123,8 +126,8 @@ def magic_formula(alpha_rad: jax.Array, tyre: jax.Array, peak: jax.Array) -> jax
     tyre = [B, C, D, E, S_h, S_v], peak = D times grip (E inside the sine: decision 2)."""
     b, c, e, sh, sv = tyre[0], tyre[1], tyre[3], tyre[4], tyre[5]
     phi = b * (alpha_rad + sh)
-    phi = phi - e * (phi - jnp.arctan(phi))
-    return peak * jnp.sin(c * jnp.arctan(phi)) + sv
+    phi = phi - e * (phi - fast_trig.arctan(phi))
+    return peak * fast_trig.sin(c * fast_trig.arctan(phi)) + sv
 
 
 class AxleForces(NamedTuple):
@@ -146,12 +149,13 @@ def axle_forces(p: OdeParams, x: jax.Array, c: Controls) -> AxleForces:
     ls = LOW_SPEED
     vx, vy, r = x[..., 3], x[..., 4], x[..., 5]
     wheelbase = p.lf_m + p.lr_m
-    # C.2 slip angles, restoring signs, |vx| floored (decisions 1, 7)
+    # C.2 slip angles, restoring signs, |vx| floored (decisions 1, 7); the floor is > 0, so
+    # arctan2(y, vx_floor) is arctan(y / vx_floor)
     vx_floor = jnp.maximum(jnp.abs(vx), ls.slip_floor_mps)
-    alpha_f = jnp.where(vx >= 0.0, c.delta_rad, -c.delta_rad) - jnp.arctan2(
-        vy + p.lf_m * r, vx_floor
+    alpha_f = jnp.where(vx >= 0.0, c.delta_rad, -c.delta_rad) - fast_trig.arctan(
+        (vy + p.lf_m * r) / vx_floor
     )
-    alpha_r = -jnp.arctan2(vy - p.lr_m * r, vx_floor)
+    alpha_r = -fast_trig.arctan((vy - p.lr_m * r) / vx_floor)
     # kinematic blend weight w: smoothstep of the planar speed over [kin_lo, kin_hi]; the
     # floor under the sqrt only keeps its gradient finite at rest (w is 0 there either way)
     speed = jnp.sqrt(jnp.maximum(vx * vx + vy * vy, 1e-12))
@@ -191,7 +195,7 @@ def rigid_body(p: OdeParams, x: jax.Array, c: Controls, f: AxleForces) -> jax.Ar
     fy_f, fy_r = w * f.fy_f, w * f.fy_r
     front_x = f.fx_f * c.cos_delta - fy_f * c.sin_delta
     front_y = f.fx_f * c.sin_delta + fy_f * c.cos_delta
-    cos_psi, sin_psi = jnp.cos(psi), jnp.sin(psi)
+    sin_psi, cos_psi = fast_trig.sin_cos(psi)
     r_kin = vx * c.r_kin_gain
     relax = (1.0 - w) * (1.0 / ls.kin_tau_s)  # kinematic relaxation below kin_hi_mps
     inv_m = 1.0 / p.mass_kg
