@@ -8,13 +8,13 @@ arctan2s, 2 Magic Formula sines, the heading's sin and cos), most of its time at
 polynomial (Horner, exact rational coefficients) are fused and vectorised by XLA with the
 rest of the derivative.
 
-Accuracy (tests/test_fast_trig.py, against NumPy's libm over 1e-3..1e6): within 4 ulp of
-the correctly rounded value (sin, cos: 4.5e-16 absolute for |x| <= 1e6; arctan: 4 ulp
-relative), NaN in NaN out, arctan(+-inf) = +-pi/2. Differentiable: the reductions are
-piecewise constant shifts, so jax.grad gives the polynomials' derivatives (cos, sin and
-1 / (1 + x^2) to the same rounding), including at 0. Valid for |x| < 2^22 pi/2 (the
-three-part pi/2 below is exact times any such quadrant count); the ODE's heading stays far
-inside (one lap adds 2 pi).
+Accuracy (tests/test_fast_trig.py, against NumPy's libm for |x| from 1e-3 to ~5e6): sin
+and cos within 4 ulp of 1 absolute (8.9e-16; measured 2.2e-16), arctan within 4 ulp
+relative (measured 2); NaN in NaN out, sin and cos of +-inf NaN, arctan(+-inf) = +-pi/2.
+Differentiable: the reductions are piecewise constant shifts, so jax.grad gives the
+polynomials' derivatives (cos, sin and 1 / (1 + x^2) to the same rounding), including at 0.
+Valid for |x| < 2^22 pi/2 (the three-part pi/2 below is exact times any such quadrant
+count); the ODE's heading stays far inside (one lap adds 2 pi).
 """
 
 from __future__ import annotations
@@ -83,8 +83,9 @@ def sin(x):
 
 
 def arctan(x):
-    """arctan x, float64: |x| > 1 through pi/2 - arctan(1/x), |t| > tan(pi/8) through
-    pi/4 + arctan((t - 1) / (t + 1)) (signs kept, so the gradient at 0 is 1), Taylor below."""
+    """arctan x, float64: |x| > 1 through sign(x) pi/2 + arctan(-1/x), then |t| > tan(pi/8)
+    through sign(t) pi/4 + arctan((t - sign t) / (1 + |t|)), Taylor below. No |x| on the
+    differentiated path (only in the branch tests), so the gradient at 0 is 1."""
     sign = jnp.where(x < 0.0, -1.0, 1.0)
     outer = jnp.abs(x) > 1.0
     t = jnp.where(outer, -1.0 / jnp.where(outer, x, 1.0), x)  # arctan x = sign pi/2 + arctan t
