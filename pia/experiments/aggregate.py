@@ -12,6 +12,9 @@ with a stratified-bootstrap interval and, with 4 or more runs, the IQM.
     ROOT/tables/<experiment>/per_seed.csv      one line per (task, row, seed): raw metrics
     ROOT/tables/<experiment>/orderings.csv     PIA-MBRL-ODE against each row
                                                (pia.experiments.orderings)
+    ROOT/tables/<experiment>/surface_loss.csv  lap time lost to each dusty / green surface
+                                               per row, share of PIA-MBRL-ODE's loss closed
+                                               (pia.experiments.surface_loss)
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ from pia.experiments.paper import paper_value
 from pia.experiments.plan import Cell, Plan
 from pia.experiments.runner import DONE, cell_state
 from pia.experiments.stats import summarize
+from pia.experiments.surface_loss import markdown as loss_markdown
+from pia.experiments.surface_loss import surface_losses
 from pia.pipeline.report import COLUMNS
 
 METRICS = ("best_lap_s", "best_reward", "episodes_to_first_success", "failures", "crashes",
@@ -132,6 +137,10 @@ def aggregate(plan: Plan, out: Path | None = None, reps: int = 2000) -> dict:
         lines.append("")
     for table, key in plan.experiment.summaries:
         lines += _summary(plan, data, table, key, reps)
+    reference, labels = METHODS["pia"].label, [r.label for r in plan.rows]
+    losses = surface_losses(plan.tasks, labels, data, reference, reps) if reference in labels \
+        else []  # fmt: skip
+    lines += loss_markdown(losses, reference)
     order = orderings(plan, data, reps=reps)
     lines += ordering_markdown(order)
     md = out / f"{plan.experiment.name}.md"
@@ -141,6 +150,10 @@ def aggregate(plan: Plan, out: Path | None = None, reps: int = 2000) -> dict:
     path_seeds = out / "per_seed.csv"
     _write_csv(path_seeds, seed_rows, ["task", "row", "seed", *METRICS])
     files = [str(md), str(path_csv), str(path_seeds)]
+    if losses:
+        path_loss = out / "surface_loss.csv"
+        _write_csv(path_loss, losses)
+        files.append(str(path_loss))
     if order:
         path_order = out / "orderings.csv"
         _write_csv(path_order, order)
