@@ -205,8 +205,8 @@ def test_grip_experiment_generates_its_own_ode_datasets_once(tmp_path):
     # one stage B per row and seed: the dusty cell pretrains, green and optimal take it
     green = plan.run_cells("ODE grip family", "sequoia-green")[0]
     assert green.after == (fam.id,)
-    # the oval, where agents lap at this scale, on both surfaces: the same stage B too
-    for task in ("oval", "oval-dusty"):
+    # the oval, where agents lap at this scale, on all three surfaces: the same stage B too
+    for task in ("oval", "oval-dusty", "oval-green"):
         assert plan.run_cells("ODE grip family", task)[0].after == (fam.id,), task
 
 

@@ -196,8 +196,9 @@ EXPERIMENTS: dict[str, Experiment] = {
         ), (_builtin("sequoia", "dusty", "SIL dusty"), _builtin("sequoia", "green", "SIL green"),
             _SIL,
             # the oval: the only built-in track where agents lap at CPU scale (rq1), so the
-            # only one where the optimal -> dusty lap-time loss can be measured
-            _builtin("oval", paper="IND"), _builtin("oval", "dusty", "IND dusty"))),
+            # only one where the optimal -> dusty / green lap-time loss can be measured
+            _builtin("oval", paper="IND"), _builtin("oval", "dusty", "IND dusty"),
+            _builtin("oval", "green", "IND green"))),
         Experiment("tiny", "test experiment: PIA-MBRL-ODE on redwood, smoke preset, smaller",
                    (_row("pia", data=Data(sim="1T", ode="redwood")),),
                    (Task("redwood", paper="RBR"),), seeds=2, preset="smoke",
