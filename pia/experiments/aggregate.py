@@ -28,7 +28,7 @@ import numpy as np
 from pia.experiments.definitions import Task
 from pia.experiments.methods import METHODS
 from pia.experiments.orderings import markdown as ordering_markdown
-from pia.experiments.orderings import orderings
+from pia.experiments.orderings import orderings, reference_row
 from pia.experiments.paper import paper_value
 from pia.experiments.plan import Cell, Plan
 from pia.experiments.runner import DONE, cell_state
@@ -137,10 +137,10 @@ def aggregate(plan: Plan, out: Path | None = None, reps: int = 2000) -> dict:
         lines.append("")
     for table, key in plan.experiment.summaries:
         lines += _summary(plan, data, table, key, reps)
-    reference, labels = METHODS["pia"].label, [r.label for r in plan.rows]
-    losses = surface_losses(plan.tasks, labels, data, reference, reps) if reference in labels \
-        else []  # fmt: skip
-    lines += loss_markdown(losses, reference)
+    ref = reference_row(plan.rows)
+    labels = [r.label for r in plan.rows]
+    losses = surface_losses(plan.tasks, labels, data, ref.label, reps) if ref else []
+    lines += loss_markdown(losses, ref.label if ref else "")
     order = orderings(plan, data, reps=reps)
     lines += ordering_markdown(order)
     md = out / f"{plan.experiment.name}.md"

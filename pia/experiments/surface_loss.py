@@ -9,7 +9,8 @@ one track on the optimal and on another surface (the grip and surfaces experimen
   the same seed (both cells finetune from that seed's pretrained agent); undefined when
   either cell laps no lap;
 - its mean over the seeds where it is defined, with a 95 % bootstrap interval;
-- share closed = 1 - mean loss of the row / mean loss of the reference row (PIA-MBRL-ODE):
+- share closed = 1 - mean loss of the row / mean loss of the reference row (PIA-MBRL-ODE as
+  orderings.reference_row picks it):
   1 closes all of it, 0.5 half, 0 none, < 0 loses more; its interval from resampling each
   row's seeds independently. Undefined where the reference loses no time.
 
@@ -74,12 +75,12 @@ def surface_losses(tasks: Sequence[Task], labels: Sequence[str], data: dict,
         opt = optimal[task.track].name
         ref = np.array(list(seed_losses(data[(reference, opt)], data[(reference, task.name)])
                             .values()), float)  # fmt: skip
+        n_ref = int(np.isfinite(ref).sum())
         for label in labels:
             losses = seed_losses(data[(label, opt)], data[(label, task.name)])
             vals = np.array(list(losses.values()), float)
             s = summarize(vals, reps=reps, seed=0)
             share = (math.nan,) * 3 if label == reference else share_closed(vals, ref, reps)
-            n_ref = int(np.isfinite(ref).sum())
             out.append({
                 "track": task.track, "surface": task.surface, "row": label,
                 "seeds": len(losses), "seeds_with_loss": s["n_finite"],
